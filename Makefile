@@ -1,0 +1,27 @@
+# Two entry points for a fresh machine with Python 3.11 and make: `make run` and `make test`.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: run test lint bench capsules clean
+
+$(STAMP): requirements.lock pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --upgrade --quiet pip
+	$(BIN)/python -m pip install --quiet -r requirements.lock
+	$(BIN)/python -m pip install --quiet --no-deps -e .
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/orbit-teleop run scenarios/g1_yaw_90.toml --out runs/g1_yaw_90
+
+test: $(STAMP)
+	$(BIN)/ruff check app tests
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/orbit-teleop bench
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

@@ -1,0 +1,99 @@
+"""`orbit-teleop`: the command line. Bad input exits with code 2 and a message naming the problem."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from app.config.errors import ConfigError
+
+EXIT_BAD_INPUT = 2
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from app.config.scenario import load_scenario
+    from app.runner.run import ScenarioRunner, write_outputs
+
+    scenario = load_scenario(args.scenario, args.set)
+    runner = ScenarioRunner(scenario)
+    width = 30
+
+    def progress(k: int, n: int) -> None:
+        if args.quiet or (k % max(1, n // 100) and k != n):
+            return
+        done = int(width * k / n)
+        print(f"\r  {scenario.name} [{'#' * done}{'.' * (width - done)}] {100 * k // n:3d}%", end="", file=sys.stderr,
+              flush=True)
+        if k == n:
+            print(file=sys.stderr)
+
+    result = runner.run(progress)
+    write_outputs(result, Path(args.out))
+    s = result.summary
+    if "final_orientation_error_deg" in s:
+        err = f"orientation error {s['final_orientation_error_deg']:.3f} deg"
+    else:
+        err = f"feature error {s['final_feature_error']:.2e} (from {s['initial_feature_error']:.2e})"
+    print(
+        f"{scenario.name}: {err} after {s['duration_s']:g} s | min distance {s['min_capsule_distance_m'] * 1e3:.1f} mm"
+        f" (d_s {s['safety_margin_m'] * 1e3:.0f}) | |Av| max {s['max_momentum_residual']:.1e} | qp failures "
+        f"{s['qp_failures']} | relaxations {s['constraint_relaxations']} | step {s['step_time_ms_median']:.3f} ms"
+        f" median -> {args.out}"
+    )
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from app.bench import run_benchmark
+
+    report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    return 0
+
+
+def _cmd_capsules(args: argparse.Namespace) -> int:
+    from app.tools.capsule_fit import main as capsules_main
+
+    return capsules_main(args.rest)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="orbit-teleop", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run a scenario headless and write summary.json and trajectory.npz")
+    run.add_argument("scenario", help="scenario TOML file (see scenarios/)")
+    run.add_argument("--out", required=True, help="output directory")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario key, e.g. --set duration_s=5 --set target.base_rpy_deg=[0,0,45]")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=_cmd_run)
+
+    bench = sub.add_parser("bench", help="time the control step on G1, per part and per QP back-end")
+    bench.add_argument("--json", action="store_true", help="print one JSON object")
+    bench.add_argument("--steps", type=int, default=1500, help="control steps per measurement (>= 1000)")
+    bench.add_argument("--robot", default="g1")
+    bench.add_argument("--backends", nargs="*", default=None, help="QP back-ends to time (default: all installed)")
+    bench.set_defaults(func=_cmd_bench)
+
+    caps = sub.add_parser("capsules", help="fit capsules to a robot's meshes and propose collision pairs",
+                          add_help=False)
+    caps.add_argument("rest", nargs=argparse.REMAINDER)
+    caps.set_defaults(func=_cmd_capsules)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as e:
+        print(f"orbit-teleop: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

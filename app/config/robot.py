@@ -1,0 +1,244 @@
+"""Per-robot configuration: `robot_models/<name>/robot.toml` and its `capsules.toml`.
+
+The URDF is named relative to a Python distribution's data (example-robot-data) and found at run time, never by
+an absolute path. Degrees appear only in these files (keys ending in `_deg`); everything is converted to SI here.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from app.config.errors import ConfigError
+from app.config.fields import Table, check_float, read_toml
+
+ROBOT_MODELS_DIR = Path(__file__).resolve().parents[2] / "robot_models"
+
+
+@dataclass(frozen=True)
+class UrdfSource:
+    """Where a URDF lives inside an installed distribution's files."""
+
+    distribution: str
+    path: str  # relative to the distribution's share directory (`<site-packages>/cmeel.prefix/share`)
+    share_dir: str = "cmeel.prefix/share"
+
+    def package_dir(self) -> Path:
+        """The directory that `package://` mesh URIs resolve against."""
+        try:
+            dist = importlib.metadata.distribution(self.distribution)
+        except importlib.metadata.PackageNotFoundError:
+            raise ConfigError("urdf.distribution", f"Python distribution {self.distribution!r} is not installed")
+        return Path(str(dist.locate_file(self.share_dir)))
+
+    def urdf_path(self) -> Path:
+        path = self.package_dir() / self.path
+        if not path.is_file():
+            raise ConfigError("urdf.path", f"{self.path!r} not found in {self.distribution}")
+        return path
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Head camera: an optical frame (z forward, x right, y down) fixed to `parent_frame`, and pinhole intrinsics.
+
+    Square pixels; the focal length follows from the vertical field of view, so every user of the camera (the
+    projection, the image, the UI frustum, the renderer) shares one set of intrinsics.
+    """
+
+    parent_frame: str
+    translation: np.ndarray  # in the parent frame, m
+    rotation: np.ndarray  # 3x3, optical axes expressed in the parent frame
+    width_px: int = 320
+    height_px: int = 240
+    vertical_fov: float = math.radians(58.0)
+
+    @property
+    def fy(self) -> float:
+        return 0.5 * self.height_px / math.tan(0.5 * self.vertical_fov)
+
+    @property
+    def fx(self) -> float:
+        return self.fy
+
+    @property
+    def cx(self) -> float:
+        return 0.5 * self.width_px
+
+    @property
+    def cy(self) -> float:
+        return 0.5 * self.height_px
+
+    def to_pixels(self, s: np.ndarray) -> np.ndarray:
+        """Normalized coordinates (N x 2) -> pixels (N x 2)."""
+        s = np.asarray(s, dtype=float).reshape(-1, 2)
+        return np.column_stack([self.fx * s[:, 0] + self.cx, self.fy * s[:, 1] + self.cy])
+
+    def to_normalized(self, uv: np.ndarray) -> np.ndarray:
+        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        return np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
+
+    def in_image(self, s: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
+        """Per point: inside the image, at least `margin_px` from its border."""
+        uv = self.to_pixels(s)
+        return (
+            (uv[:, 0] >= margin_px)
+            & (uv[:, 0] <= self.width_px - margin_px)
+            & (uv[:, 1] >= margin_px)
+            & (uv[:, 1] <= self.height_px - margin_px)
+        )
+
+
+@dataclass(frozen=True)
+class CapsuleSpec:
+    """A capsule fixed to a frame: segment `p1`-`p2` in that frame, swept by a sphere of `radius`."""
+
+    name: str
+    frame: str
+    p1: np.ndarray
+    p2: np.ndarray
+    radius: float
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    name: str
+    directory: Path
+    urdf: UrdfSource
+    camera: CameraConfig
+    q_d: dict[str, float]  # nominal posture, rad, by joint name; joints not named are at 0
+    v_max: float  # rad/s, caps the URDF's velocity limits
+    a_max: float  # rad/s^2
+    position_margin: float  # rad kept from each joint's URDF range
+    base_v_max: float  # rad/s and m/s bound on the floating base's velocity
+    locked_joints: tuple[str, ...] = ()
+    capsules: tuple[CapsuleSpec, ...] = ()
+    pairs: tuple[tuple[str, str], ...] = ()
+    adjacent_pairs: tuple[tuple[str, str], ...] = field(default=())  # pairs that touch by construction
+
+    def capsule_names(self) -> list[str]:
+        return [c.name for c in self.capsules]
+
+
+def available_robots(models_dir: Path = ROBOT_MODELS_DIR) -> list[str]:
+    return sorted(p.parent.name for p in models_dir.glob("*/robot.toml"))
+
+
+def load_robot_config(name_or_dir: str | Path, models_dir: Path = ROBOT_MODELS_DIR) -> RobotConfig:
+    """Load `robot.toml` (and `capsules.toml` beside it, if present) for a robot name or a directory."""
+    directory = Path(name_or_dir)
+    if not (directory / "robot.toml").is_file():
+        directory = models_dir / str(name_or_dir)
+    if not (directory / "robot.toml").is_file():
+        known = ", ".join(available_robots(models_dir)) or "none"
+        raise ConfigError("robot", f"unknown robot {str(name_or_dir)!r} (known: {known})")
+    source = str(directory / "robot.toml")
+    t = Table(read_toml(directory / "robot.toml"), source=source)
+    name = t.str("name")
+
+    u = t.table("urdf")
+    urdf = UrdfSource(distribution=u.str("distribution", "example-robot-data"), path=u.str("path"))
+    u.finish()
+
+    c = t.table("camera")
+    camera = CameraConfig(
+        parent_frame=c.str("parent_frame"),
+        translation=c.vector("translation_m", 3, [0.0, 0.0, 0.0]),
+        rotation=_rpy_matrix(c.vector("rpy_deg", 3, [0.0, 0.0, 0.0])),
+        width_px=c.int("width_px", 320, minimum=16),
+        height_px=c.int("height_px", 240, minimum=16),
+        vertical_fov=math.radians(c.float("vertical_fov_deg", 58.0, minimum=1.0, maximum=170.0)),
+    )
+    c.finish()
+
+    p = t.table("posture", {})
+    q_d_deg = p.raw("q_d_deg", {})
+    if not isinstance(q_d_deg, dict):
+        raise p.error("q_d_deg", "expected a table of joint = degrees")
+    q_d = {joint: math.radians(check_float(f"{p.key('q_d_deg')}.{joint}", value, source=source))
+           for joint, value in q_d_deg.items()}
+    p.finish()
+
+    lim = t.table("limits", {})
+    v_max = lim.float("v_max", 2.0, positive=True)
+    a_max = lim.float("a_max", 10.0, positive=True)
+    margin = math.radians(lim.float("position_margin_deg", 1.0, minimum=0.0, maximum=30.0))
+    base_v_max = lim.float("base_v_max", 5.0, positive=True)
+    lim.finish()
+
+    locked = t.raw("locked_joints", [])
+    if not isinstance(locked, list) or not all(isinstance(j, str) for j in locked):
+        raise t.error("locked_joints", "expected an array of joint names")
+    t.finish()
+
+    capsules, pairs, adjacent = (), (), ()
+    if (directory / "capsules.toml").is_file():
+        capsules, pairs, adjacent = _load_capsules(directory / "capsules.toml")
+    return RobotConfig(
+        name=name,
+        directory=directory,
+        urdf=urdf,
+        camera=camera,
+        q_d=q_d,
+        v_max=v_max,
+        a_max=a_max,
+        position_margin=margin,
+        base_v_max=base_v_max,
+        locked_joints=tuple(locked),
+        capsules=capsules,
+        pairs=pairs,
+        adjacent_pairs=adjacent,
+    )
+
+
+def _rpy_matrix(rpy_deg: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), as Pinocchio's rpyToMatrix."""
+    r, p, y = np.radians(rpy_deg)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def _load_capsules(path: Path):
+    source = str(path)
+    t = Table(read_toml(path), source=source)
+    t.raw("generated_by", "")
+    t.raw("report", {})
+    capsules = []
+    for ct in t.tables("capsule"):
+        capsules.append(
+            CapsuleSpec(
+                name=ct.str("name"),
+                frame=ct.str("frame"),
+                p1=ct.vector("p1", 3),
+                p2=ct.vector("p2", 3),
+                radius=ct.float("radius", positive=True),
+            )
+        )
+        ct.raw("mesh_coverage", None)
+        ct.finish()
+    names = {c.name for c in capsules}
+    if len(names) != len(capsules):
+        raise ConfigError("capsule", "capsule names must be unique", source)
+
+    def pair_list(key: str) -> tuple[tuple[str, str], ...]:
+        out = []
+        for i, pair in enumerate(t.raw(key, [])):
+            if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(x, str) for x in pair)):
+                raise ConfigError(f"{key}[{i}]", "expected a pair of capsule names", source)
+            for x in pair:
+                if x not in names:
+                    raise ConfigError(f"{key}[{i}]", f"unknown capsule {x!r}", source)
+            out.append((pair[0], pair[1]))
+        return tuple(out)
+
+    pairs = pair_list("pairs")
+    adjacent = pair_list("adjacent_pairs")
+    t.finish()
+    return tuple(capsules), pairs, adjacent

@@ -1,0 +1,195 @@
+"""Scenario files: what to run, on which robot, with which gains and targets.
+
+Degrees only here (keys ending in `_deg`). Orientation targets `base_rpy_deg = [roll, pitch, yaw]` mean
+`R_target = R_start @ Rz(yaw) @ Ry(pitch) @ Rx(roll)` (Pinocchio's rpyToMatrix). Visual-servoing targets are
+either `desired_camera_rpy_deg` (the board as seen from the start camera turned about its own axes x, y, z by
+R = rpyToMatrix(entries)) or `desired_image_points` (normalized coordinates, one [x, y] per board corner).
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.config.errors import ConfigError
+from app.config.fields import Table, check_vector, read_toml
+from app.control.types import CONTROLLERS, MODES, ControllerSettings
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+SIMULATIONS = ("kinematic",)
+
+
+@dataclass(frozen=True)
+class Target:
+    """One of: an orientation target, or a visual-servoing target (camera rotation or image points)."""
+
+    base_rpy: np.ndarray | None = None  # rad
+    desired_camera_rpy: np.ndarray | None = None  # rad
+    desired_image_points: np.ndarray | None = None  # N x 2, normalized
+
+
+@dataclass(frozen=True)
+class TargetChange:
+    at_s: float
+    target: Target
+
+
+@dataclass(frozen=True)
+class Board:
+    distance_m: float = 1.0
+    size_m: float = 0.3
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    robot: str
+    mode: str
+    controller: str
+    sim: str
+    duration_s: float
+    settings: ControllerSettings
+    target: Target
+    board: Board = field(default_factory=Board)
+    changes: tuple[TargetChange, ...] = ()
+    image_margin_px: float = 10.0
+    source: str | None = None
+
+    @property
+    def dt(self) -> float:
+        return self.settings.dt
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.duration_s / self.settings.dt))
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """`key=value` from the command line; the value is read as TOML (`[0, 0, 45]`, `1e-3`, `"piqp"`) or else
+    taken as a bare string."""
+    if "=" not in text:
+        raise ConfigError(text, "expected key=value")
+    key, value = text.split("=", 1)
+    key = key.strip()
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()
+    return key, parsed
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    data = copy.deepcopy(data)
+    for text in overrides:
+        key, value = parse_override(text)
+        node = data
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(key, f"{part!r} is not a table")
+        node[parts[-1]] = value
+    return data
+
+
+def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    path = Path(path)
+    data = apply_overrides(read_toml(path), overrides or [])
+    return parse_scenario(data, source=str(path), default_name=path.stem)
+
+
+def parse_scenario(data: dict[str, Any], source: str | None = None, default_name: str = "scenario") -> Scenario:
+    t = Table(data, source=source)
+    name = t.str("name", default_name)
+    t.raw("description", "")
+    robot = t.str("robot", "g1")
+    mode = t.str("mode", choices=MODES)
+    controller = t.str("controller", "hierarchy", choices=CONTROLLERS)
+    sim = t.str("sim", "kinematic", choices=SIMULATIONS)
+    duration_s = t.float("duration_s", positive=True, maximum=3600.0)
+    dt = t.float("dt", 0.01, positive=True, maximum=0.1)
+    defaults = ControllerSettings()
+    settings = ControllerSettings(
+        dt=dt,
+        lambda_=t.float("lambda", defaults.lambda_, positive=True, maximum=100.0),
+        k_posture=t.float("k_posture", defaults.k_posture, minimum=0.0, maximum=100.0),
+        k_orientation=t.float("k_orientation", defaults.k_orientation, positive=True, maximum=100.0),
+        eps=t.float("eps", defaults.eps, positive=True, maximum=1.0),
+        d_s=t.float("d_s", defaults.d_s, minimum=0.0, maximum=0.5),
+        d_activation=t.float("d_activation", defaults.d_activation, positive=True, maximum=1.0),
+        xi=t.float("xi", defaults.xi, positive=True, maximum=1.0),
+        collision_decel=t.float("collision_decel", defaults.collision_decel, positive=True),
+        solver=t.str("solver", defaults.solver),
+    )
+    if settings.d_activation <= settings.d_s:
+        raise t.error("d_activation", f"must be larger than d_s = {settings.d_s}")
+    if controller == "placo" and mode != "base_orientation":
+        raise t.error("controller", "the PlaCo baseline supports mode = \"base_orientation\" only")
+    margin = t.float("image_margin_px", 10.0, minimum=0.0)
+
+    bt = t.table("board", {})
+    board = Board(
+        distance_m=bt.float("distance_m", 1.0, minimum=0.2, maximum=20.0),
+        size_m=bt.float("size_m", 0.3, positive=True, maximum=5.0),
+    )
+    bt.finish()
+
+    target = _parse_target(t.table("target"), mode)
+    changes = []
+    for ct in t.tables("changes"):
+        at_s = ct.float("at_s", minimum=0.0)
+        if at_s > duration_s:
+            raise ct.error("at_s", f"is after the end of the scenario ({duration_s} s)")
+        changes.append(TargetChange(at_s=at_s, target=_parse_target(ct, mode, allow_at=True)))
+    t.finish()
+    changes.sort(key=lambda c: c.at_s)
+    return Scenario(
+        name=name,
+        robot=robot,
+        mode=mode,
+        controller=controller,
+        sim=sim,
+        duration_s=duration_s,
+        settings=settings,
+        target=target,
+        board=board,
+        changes=tuple(changes),
+        image_margin_px=margin,
+        source=source,
+    )
+
+
+def _parse_target(t: Table, mode: str, allow_at: bool = False) -> Target:
+    if allow_at:
+        t.raw("at_s")
+    if mode == "base_orientation":
+        target = Target(base_rpy=np.radians(t.vector("base_rpy_deg", 3)))
+    else:
+        has_rpy, has_points = t.has("desired_camera_rpy_deg"), t.has("desired_image_points")
+        if has_rpy == has_points:
+            raise t.error("desired_camera_rpy_deg", "give exactly one of desired_camera_rpy_deg, desired_image_points")
+        if has_rpy:
+            target = Target(desired_camera_rpy=np.radians(t.vector("desired_camera_rpy_deg", 3)))
+        else:
+            raw = t.raw("desired_image_points")
+            if not isinstance(raw, list) or len(raw) != 4:
+                raise t.error("desired_image_points", "expected 4 points [x, y] (one per board corner)")
+            pts = np.array([check_vector(f"{t.key('desired_image_points')}[{i}]", p, 2, t.source)
+                            for i, p in enumerate(raw)])
+            target = Target(desired_image_points=pts)
+    t.finish()
+    return target
+
+
+def with_settings(scenario: Scenario, **changes: Any) -> Scenario:
+    return replace(scenario, settings=replace(scenario.settings, **changes))
+

@@ -1,0 +1,1 @@
+"""Whole-body control: tasks, constraints, QP back-ends and the strict-priority controllers."""

@@ -1,0 +1,22 @@
+"""Centroidal momentum conservation.
+
+With no contact and no gravity, `h = A(q) v` (linear and angular momentum about the CoM, world-aligned) is
+constant; the robot starts at rest, so every level imposes all 6 rows `A(q) v = 0`. It is never relaxed: it is
+physics, and `v = 0` always satisfies it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from app.control.kinematics import KinematicState
+
+
+class MomentumConstraint:
+    name = "momentum"
+
+    def __init__(self):
+        self._b = np.zeros(6)
+
+    def rows(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
+        return state.Ag, self._b

@@ -1,0 +1,171 @@
+"""The paper's controller: a strict two-level hierarchy under hard momentum, collision and limit constraints.
+
+It owns, explicitly, the only state carried between steps: the previous command `v_prev` (for the acceleration
+limits), the mode and the targets. Everything else is recomputed from `q` and the measured features each step.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from app.control.constraints.joint_limits import JointLimitConstraint
+from app.control.constraints.momentum import MomentumConstraint
+from app.control.constraints.self_collision import SelfCollisionConstraint
+from app.control.hierarchy import HardConstraints, StrictHierarchy
+from app.control.kinematics import KinematicState
+from app.control.qp import make_backend
+from app.control.tasks.base_orientation import BaseOrientationTask
+from app.control.tasks.posture import HoldTask, PostureTask
+from app.control.tasks.visual_servoing import VisualServoingTask
+from app.control.types import MODES, ControllerSettings, StepResult
+from app.model.camera import FeatureMeasurement
+from app.model.capsules import CapsuleSet
+from app.model.robot_model import RobotModel
+
+_ACTIVE_TOL = 1e-7
+
+
+class HierarchicalController:
+    def __init__(
+        self,
+        robot: RobotModel,
+        capsules: CapsuleSet,
+        settings: ControllerSettings,
+        mode: str = "base_orientation",
+    ):
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r} (known: {', '.join(MODES)})")
+        self.robot = robot
+        self.capsules = capsules
+        self.settings = settings
+        self.mode = mode
+        nv = robot.nv
+        self.state = KinematicState(robot)
+        self.orientation = BaseOrientationTask(nv, settings.k_orientation)
+        self.visual = VisualServoingTask(settings.lambda_)
+        self.posture = PostureTask(nv, robot.q_d, settings.k_posture)
+        self.hold = HoldTask(nv)
+        self.momentum = MomentumConstraint()
+        self.collision = SelfCollisionConstraint(
+            capsules, settings.d_s, settings.d_activation, settings.xi, settings.collision_decel, settings.dt
+        )
+        self.limits = JointLimitConstraint(robot.limits, nv, settings.dt)
+        self.hierarchy = StrictHierarchy(nv, make_backend(settings.solver))
+        self.v_prev = np.zeros(nv)
+
+    # --- commands -------------------------------------------------------------------------------------------
+    def reset(self, q: np.ndarray, features: FeatureMeasurement | None = None) -> None:
+        """At rest, targets seeded from the current state: nothing moves until a target changes."""
+        self.v_prev = np.zeros(self.robot.nv)
+        self.seed_targets(q, features)
+
+    def seed_targets(self, q: np.ndarray, features: FeatureMeasurement | None = None) -> None:
+        self.state.update(q)
+        self.orientation.R_des = self.state.R_base.copy()
+        if features is not None:
+            self.visual.s_d = features.s.copy()
+
+    def set_mode(self, mode: str, q: np.ndarray, features: FeatureMeasurement | None = None) -> None:
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r} (known: {', '.join(MODES)})")
+        self.mode = mode
+        self.seed_targets(q, features)
+
+    def set_orientation_target(self, R_des: np.ndarray) -> None:
+        self.orientation.R_des = np.array(R_des, dtype=float)
+
+    def set_feature_target(self, s_d: np.ndarray, s_dot_d: np.ndarray | None = None) -> None:
+        self.visual.s_d = np.array(s_d, dtype=float).reshape(-1, 2)
+        self.visual.s_dot_d = s_dot_d
+
+    def set_gains(self, lambda_: float | None = None, k_posture: float | None = None,
+                  k_orientation: float | None = None, d_s: float | None = None) -> None:
+        if lambda_ is not None:
+            self.visual.lambda_ = lambda_
+        if k_posture is not None:
+            self.posture.k_posture = k_posture
+        if k_orientation is not None:
+            self.orientation.k_orientation = k_orientation
+        if d_s is not None:
+            self.collision.d_s = d_s
+
+    # --- the control step -----------------------------------------------------------------------------------
+    def step(self, q: np.ndarray, features: FeatureMeasurement | None = None) -> StepResult:
+        clock = time.perf_counter
+        t0 = clock()
+        state = self.state
+        state.update(q)
+        t1 = clock()
+        coll = self.collision.rows(state)
+        t2 = clock()
+        lb, ub, lb_acc, ub_acc = self.limits.bounds(state, self.v_prev)
+        A, b = self.momentum.rows(state)
+        hold = False
+        if self.mode == "base_orientation":
+            task1 = self.orientation.rows(state)
+        elif features is None or not features.all_visible or self.visual.s_d is None:
+            hold = True
+            task1 = self.hold.rows(state)
+        else:
+            task1 = self.visual.rows(state, features)
+        task2 = None if hold else self.posture.rows(state)
+        constraints = HardConstraints(A, b, coll.G, coll.h, lb, ub, lb_acc, ub_acc)
+        t3 = clock()
+        res = self.hierarchy.solve(task1, task2, self.settings.eps, constraints)
+        t4 = clock()
+
+        if res.failed:
+            v = self._decelerate(lb, ub)
+            status = "qp_failed"
+        else:
+            v = res.v
+            status = "hold" if hold else ("relaxed" if res.relaxed else "ok")
+        self.v_prev = v.copy()
+        error = task1.error
+        if hold and self.mode == "visual_servoing" and features is not None and self.visual.s_d is not None:
+            error = float(np.linalg.norm(features.s - self.visual.s_d))
+        return StepResult(
+            v=v,
+            status=status,
+            task_error=error,
+            momentum_residual=float(np.linalg.norm(A @ v)),
+            min_distance=coll.min_distance,
+            relaxed=tuple(res.relaxed),
+            active=self._active(v, res, coll, lb_acc, ub_acc) if not res.failed else (),
+            features_visible=not hold,
+            level2_failed=not res.level2_ok and not res.failed,
+            timing={"kinematics": t1 - t0, "collision": t2 - t1, "tasks": t3 - t2, "qp": t4 - t3},
+        )
+
+    def _decelerate(self, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+        """Fallback when no QP could be solved: brake every joint at a_max, base from momentum conservation."""
+        lim = self.robot.limits
+        v = self.v_prev.copy()
+        step = lim.a_max * self.settings.dt
+        v[6:] = np.clip(v[6:] - np.clip(v[6:], -step, step), lb[6:], ub[6:])
+        Ag = self.state.Ag
+        v[:6] = -np.linalg.solve(Ag[:, :6], Ag[:, 6:] @ v[6:])
+        return v
+
+    def _active(self, v, res, coll, lb_acc, ub_acc) -> tuple[str, ...]:
+        """Names of the constraints binding at the solution, for the QP status display."""
+        names = []
+        joints = self.robot.joint_names
+        lim = self.robot.limits
+        at_ub = np.flatnonzero(v[6:] >= res.ub[6:] - _ACTIVE_TOL)
+        at_lb = np.flatnonzero(v[6:] <= res.lb[6:] + _ACTIVE_TOL)
+        for i in np.concatenate([at_ub, at_lb]):
+            bound = res.ub[6 + i] if i in at_ub else res.lb[6 + i]
+            if abs(abs(bound) - lim.v_max[i]) <= _ACTIVE_TOL:
+                kind = "velocity"
+            elif abs(bound - (ub_acc[6 + i] if i in at_ub else lb_acc[6 + i])) <= _ACTIVE_TOL:
+                kind = "acceleration"
+            else:
+                kind = "position"
+            names.append(f"{kind}:{joints[i]}")
+        if len(coll.names):
+            binding = np.flatnonzero(coll.G @ v >= res.h - _ACTIVE_TOL)
+            names.extend(f"collision:{coll.names[k]}" for k in binding)
+        return tuple(names)

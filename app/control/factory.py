@@ -1,0 +1,19 @@
+"""Builds a controller by name, so runners and the UI never import a controller class directly."""
+
+from __future__ import annotations
+
+from app.control.types import CONTROLLERS, ControllerSettings
+from app.model.capsules import CapsuleSet
+from app.model.robot_model import RobotModel
+
+
+def make_controller(name: str, robot: RobotModel, capsules: CapsuleSet, settings: ControllerSettings, mode: str):
+    if name == "hierarchy":
+        from app.control.controller import HierarchicalController
+
+        return HierarchicalController(robot, capsules, settings, mode)
+    if name == "placo":
+        from app.control.placo_baseline import PlacoBaselineController
+
+        return PlacoBaselineController(robot, capsules, settings, mode)
+    raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")

@@ -1,0 +1,56 @@
+"""QP back-ends behind one small interface.
+
+`QP` is `min 1/2 x^T P x + q^T x  s.t.  A x = b,  G x <= h,  lb <= x <= ub`. `make_backend(name)` gives:
+- "daqp": a direct call to daqp's C solver (no qpsolvers conversion layer; the benchmark's fastest here);
+- "piqp", "quadprog", "daqp-qpsolvers", ...: any qpsolvers back-end through its `Problem` API.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class QP:
+    P: np.ndarray
+    q: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+    G: np.ndarray
+    h: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+
+
+@dataclass
+class QPSolution:
+    x: np.ndarray | None
+    ok: bool
+    status: str
+
+
+class QPBackend:
+    name = "abstract"
+
+    def solve(self, qp: QP) -> QPSolution:
+        raise NotImplementedError
+
+
+def make_backend(name: str) -> QPBackend:
+    from app.control.qp.daqp_backend import DaqpBackend
+    from app.control.qp.qpsolvers_backend import QpsolversBackend
+
+    if name == "daqp":
+        return DaqpBackend()
+    if name.endswith("-qpsolvers"):
+        return QpsolversBackend(name.removesuffix("-qpsolvers"))
+    return QpsolversBackend(name)
+
+
+def available_backends() -> list[str]:
+    import qpsolvers
+
+    names = ["daqp"] if "daqp" in qpsolvers.available_solvers else []
+    return names + [s for s in qpsolvers.available_solvers if s in ("piqp", "quadprog", "proxqp", "osqp", "clarabel")]

@@ -1,0 +1,15 @@
+"""Tasks: each gives least-squares rows `J v ~= e_dot*` for one level of the hierarchy."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class TaskRows:
+    """`J v = target` in least squares; `optimality` are the rows that a lower level must keep equal."""
+
+    J: np.ndarray
+    target: np.ndarray
+    error: float  # scalar error of the task, for reporting
+    optimality: np.ndarray | None = None

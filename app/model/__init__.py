@@ -1,0 +1,1 @@
+"""Robot model: Pinocchio kinematics, head camera, capsule geometry."""

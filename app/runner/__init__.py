@@ -1,0 +1,1 @@
+"""Headless running of scenarios: the loop, its metrics and its outputs."""

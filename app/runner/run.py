@@ -1,0 +1,226 @@
+"""Run a scenario headless: controller, kinematic simulation, target changes, and the figures of the run."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from app.config.scenario import Scenario, Target
+from app.control.factory import make_controller
+from app.model.camera import FeatureMeasurement, project_points
+from app.model.capsules import CapsuleSet
+from app.model.robot_model import RobotModel
+from app.runner.metrics import limit_violations, velocity_reversals_per_s
+from app.sim.kinematic import KinematicSimulation
+from app.sim.world import board_corners, check_features_in_image, desired_features_from_rotation
+
+
+@dataclass
+class RunResult:
+    summary: dict
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    joint_names: list[str]
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+class ScenarioRunner:
+    """Sets up robot, world and controller for a scenario; `run()` steps it to the end.
+
+    The whole setup (robot, board, targets) is validated in the constructor, so a bad scenario fails before
+    anything runs or is written.
+    """
+
+    def __init__(self, scenario: Scenario, robot: RobotModel | None = None):
+        self.scenario = scenario
+        self.robot = robot or RobotModel.load(scenario.robot)
+        cfg = self.robot.config
+        self.capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
+        self.sim = KinematicSimulation(self.robot)
+        self.controller = make_controller(
+            scenario.controller, self.robot, self.capsules, scenario.settings, scenario.mode
+        )
+        self.q0 = self.robot.q_d.copy()
+        self._data = self.robot.model.createData()
+        pin.framesForwardKinematics(self.robot.model, self._data, self.q0)
+        self.oMc0 = self._data.oMf[self.robot.camera_frame_id].copy()
+        self.R0 = self._data.oMi[1].rotation.copy()
+        self.board = board_corners(self.oMc0, scenario.board.distance_m, scenario.board.size_m)
+        if scenario.mode == "visual_servoing":
+            key = "board"
+            check_features_in_image(self.features(self.q0).s, self.robot.camera, scenario.image_margin_px, key,
+                                    scenario.source)
+        self.targets = [(0, self._resolve(scenario.target, "target"))]
+        for i, change in enumerate(scenario.changes):
+            step = int(round(change.at_s / scenario.dt))
+            self.targets.append((step, self._resolve(change.target, f"changes[{i}]")))
+
+    def _resolve(self, target: Target, key: str):
+        """Orientation targets -> world rotation; VS targets -> desired features (validated inside the image)."""
+        sc = self.scenario
+        if sc.mode == "base_orientation":
+            return self.R0 @ pin.rpy.rpyToMatrix(*target.base_rpy)
+        if target.desired_camera_rpy is not None:
+            s_d = desired_features_from_rotation(self.oMc0, self.board, target.desired_camera_rpy, self.robot.camera)
+            check_features_in_image(s_d, self.robot.camera, sc.image_margin_px, f"{key}.desired_camera_rpy_deg",
+                                    sc.source)
+        else:
+            s_d = target.desired_image_points
+            check_features_in_image(s_d, self.robot.camera, sc.image_margin_px, f"{key}.desired_image_points",
+                                    sc.source)
+        return s_d
+
+    def features(self, q: np.ndarray) -> FeatureMeasurement:
+        pin.framesForwardKinematics(self.robot.model, self._data, q)
+        oMc = self._data.oMf[self.robot.camera_frame_id]
+        return project_points(oMc, self.board, self.robot.camera)
+
+    def _apply_target(self, target) -> None:
+        self.target = target
+        if self.scenario.mode == "base_orientation":
+            self.controller.set_orientation_target(target)
+        else:
+            self.controller.set_feature_target(target)
+
+    def run(self, progress: Callable[[int, int], None] | None = None) -> RunResult:
+        sc, robot, sim = self.scenario, self.robot, self.sim
+        dt, steps = sc.dt, sc.steps
+        vs = sc.mode == "visual_servoing"
+        q = self.q0.copy()
+        features = self.features(q) if vs else None
+        self.controller.reset(q, features)
+        changes = dict(self.targets)
+
+        T = steps + 1
+        qs, vs_real = np.zeros((T, robot.nq)), np.zeros((T, robot.nv))
+        qs[0] = q
+        err = np.zeros(T)
+        step_time = np.zeros(steps)
+        residual = np.zeros(steps)
+        lin = np.zeros(steps)
+        ang = np.zeros(steps)
+        min_dist = np.full(steps, np.inf)
+        status_counts: dict[str, int] = {}
+        relaxations: dict[str, int] = {}
+        level2_failures = 0
+        s_hist = np.zeros((T, 4, 2)) if vs else None
+        com0 = sim.com(q)
+        com_drift = 0.0
+        self.target = self.R0 if not vs else features.s
+        err[0] = self._error(q, features)
+        if vs:
+            s_hist[0] = features.s
+        for k in range(steps):
+            if k in changes:
+                self._apply_target(changes[k])
+                if k == 0:
+                    err[0] = self._error(q, features)
+            t0 = time.perf_counter()
+            res = self.controller.step(q, features) if vs else self.controller.step(q)
+            step_time[k] = time.perf_counter() - t0
+            q_next, v_real = sim.step(q, res.v, dt)
+            h = sim.integrated_momentum(q, q_next, dt)
+            lin[k], ang[k] = np.linalg.norm(h[:3]), np.linalg.norm(h[3:])
+            residual[k] = res.momentum_residual
+            min_dist[k] = res.min_distance
+            status_counts[res.status] = status_counts.get(res.status, 0) + 1
+            level2_failures += int(res.level2_failed)
+            for name in res.relaxed:
+                relaxations[name] = relaxations.get(name, 0) + 1
+            q = q_next
+            qs[k + 1], vs_real[k + 1] = q, v_real
+            com_drift = max(com_drift, float(np.linalg.norm(sim.com(q) - com0)))
+            if vs:
+                features = self.features(q)
+                s_hist[k + 1] = features.s
+            err[k + 1] = self._error(q, features)
+            if progress is not None:
+                progress(k + 1, steps)
+
+        t = np.arange(T) * dt
+        summary = {
+            "scenario": sc.name,
+            "robot": robot.config.name,
+            "mode": sc.mode,
+            "controller": sc.controller,
+            "sim": sc.sim,
+            "solver": sc.settings.solver if sc.controller == "hierarchy" else "placo",
+            "duration_s": sc.duration_s,
+            "dt": dt,
+            "steps": steps,
+        }
+        if vs:
+            summary["initial_feature_error"] = float(err[0])
+            summary["final_feature_error"] = float(err[-1])
+        else:
+            summary["initial_orientation_error_deg"] = float(np.degrees(err[0]))
+            summary["final_orientation_error_deg"] = float(np.degrees(err[-1]))
+        summary.update(
+            {
+                "max_momentum_residual": float(residual.max(initial=0.0)),
+                "max_integrated_linear_momentum": float(lin.max(initial=0.0)),
+                "max_integrated_angular_momentum": float(ang.max(initial=0.0)),
+                "max_com_drift_m": com_drift,
+                "min_capsule_distance_m": float(min_dist.min(initial=np.inf)),
+                "safety_margin_m": sc.settings.d_s,
+                "qp_failures": status_counts.get("qp_failed", 0),
+                "constraint_relaxations": int(sum(relaxations.values())),
+                "relaxed_constraints": relaxations,
+                "level2_failures": level2_failures,
+                "hold_steps": status_counts.get("hold", 0),
+                **limit_violations(robot, qs, vs_real, dt),
+                "max_velocity_reversals_per_s": velocity_reversals_per_s(vs_real[:, 6:], dt),
+                "step_time_ms_median": float(np.median(step_time) * 1e3),
+                "step_time_ms_p99": float(np.percentile(step_time, 99) * 1e3),
+            }
+        )
+        arrays = {"error": err, "step_time_s": step_time, "min_distance_m": min_dist,
+                  "momentum_residual": residual}
+        if vs:
+            arrays["s"] = s_hist
+            arrays["s_d"] = np.asarray(self.targets[-1][1])
+            arrays["board"] = self.board
+        else:
+            arrays["R_target"] = np.asarray(self.targets[-1][1])
+        return RunResult(summary, t, qs, vs_real, list(robot.joint_names), arrays)
+
+    def _error(self, q: np.ndarray, features: FeatureMeasurement | None) -> float:
+        """Error to the target in force: orientation angle (rad) or feature error norm."""
+        if self.scenario.mode == "base_orientation":
+            R = pin.Quaternion(q[3:7]).matrix()
+            return float(np.linalg.norm(pin.log3(R.T @ self.target)))
+        return float(np.linalg.norm(features.s - self.target))
+
+
+def write_outputs(result: RunResult, out_dir: Path) -> None:
+    """Write `summary.json` and `trajectory.npz` into `out_dir` atomically: both files appear, or neither."""
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        with open(staging / "summary.json", "w") as f:
+            json.dump(result.summary, f, indent=2, sort_keys=False)
+            f.write("\n")
+        np.savez_compressed(
+            staging / "trajectory.npz",
+            t=result.t,
+            q=result.q,
+            v=result.v,
+            joint_names=np.array(result.joint_names),
+            **result.arrays,
+        )
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for name in ("summary.json", "trajectory.npz"):
+            os.replace(staging / name, out_dir / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
