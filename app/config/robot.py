@@ -32,7 +32,8 @@ class UrdfSource:
         try:
             dist = importlib.metadata.distribution(self.distribution)
         except importlib.metadata.PackageNotFoundError:
-            raise ConfigError("urdf.distribution", f"Python distribution {self.distribution!r} is not installed")
+            message = f"Python distribution {self.distribution!r} is not installed"
+            raise ConfigError("urdf.distribution", message) from None
         return Path(str(dist.locate_file(self.share_dir)))
 
     def urdf_path(self) -> Path:

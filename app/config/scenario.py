@@ -70,7 +70,7 @@ class Scenario:
 
     @property
     def steps(self) -> int:
-        return int(round(self.duration_s / self.settings.dt))
+        return round(self.duration_s / self.settings.dt)
 
 
 def parse_override(text: str) -> tuple[str, Any]:

@@ -89,7 +89,7 @@ class StrictHierarchy:
     def solve(self, task1: TaskRows, task2: TaskRows | None, eps2: float, c: HardConstraints) -> HierarchyResult:
         relaxed: list[str] = []
         self._eliminate_base(c)
-        N, v0, n = self._N, self._v0, self.n
+        N, v0 = self._N, self._v0
         # Base bounds lb_b <= N_b v_j + v0_b <= ub_b as rows, then the dampers G N v_j <= h - G v0.
         Nb = N[:6]
         G = np.vstack([Nb, -Nb, c.G @ N]) if len(c.G) else np.vstack([Nb, -Nb])
@@ -121,8 +121,8 @@ class StrictHierarchy:
         if task2 is None:
             return result
 
-        O = task1.optimality if task1.optimality is not None else task1.J
-        ON = O @ N
+        optimality = task1.optimality if task1.optimality is not None else task1.J
+        ON = optimality @ N
         P2, q2 = self._reduce_task(task2, eps2)
         x2 = self._solve(P2, q2, ON, ON @ x1, G, h, lb, ub)
         if x2 is None:

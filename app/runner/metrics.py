@@ -28,8 +28,9 @@ def limit_violations(robot: RobotModel, q: np.ndarray, v: np.ndarray, dt: float)
     lim = robot.limits
     qj, vj = q[:, 7:], v[:, 6:]
     acc = np.diff(np.vstack([np.zeros((1, vj.shape[1])), vj]), axis=0) / dt
+    outside = (qj < lim.q_lower - LIMIT_TOL) | (qj > lim.q_upper + LIMIT_TOL)
     return {
-        "joint_limit_violations": int(np.count_nonzero((qj < lim.q_lower - LIMIT_TOL) | (qj > lim.q_upper + LIMIT_TOL))),
+        "joint_limit_violations": int(np.count_nonzero(outside)),
         "velocity_limit_violations": int(np.count_nonzero(np.abs(vj) > lim.v_max + LIMIT_TOL)),
         "acceleration_limit_violations": int(np.count_nonzero(np.abs(acc) > lim.a_max + LIMIT_TOL / dt)),
     }

@@ -62,7 +62,7 @@ class ScenarioRunner:
                                     scenario.source)
         self.targets = [(0, self._resolve(scenario.target, "target"))]
         for i, change in enumerate(scenario.changes):
-            step = int(round(change.at_s / scenario.dt))
+            step = round(change.at_s / scenario.dt)
             self.targets.append((step, self._resolve(change.target, f"changes[{i}]")))
 
     def _resolve(self, target: Target, key: str):

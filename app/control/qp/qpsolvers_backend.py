@@ -11,7 +11,8 @@ from app.control.qp import QP, QPBackend, QPSolution
 class QpsolversBackend(QPBackend):
     def __init__(self, solver: str):
         if solver not in qpsolvers.available_solvers:
-            raise ValueError(f"QP solver {solver!r} is not installed (available: {', '.join(qpsolvers.available_solvers)})")
+            known = ", ".join(qpsolvers.available_solvers)
+            raise ValueError(f"QP solver {solver!r} is not installed (available: {known})")
         self.solver = solver
         self.name = solver
 
