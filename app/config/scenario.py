@@ -18,6 +18,7 @@ import numpy as np
 
 from app.config.errors import ConfigError
 from app.config.fields import Table, check_vector, read_toml
+from app.control.qp import available_backends
 from app.control.types import CONTROLLERS, MODES, ControllerSettings
 
 if sys.version_info >= (3, 11):
@@ -73,6 +74,11 @@ class Scenario:
         return round(self.duration_s / self.settings.dt)
 
 
+def solver_choices() -> tuple[str, ...]:
+    names = available_backends()
+    return tuple(names + [f"{n}-qpsolvers" for n in names if n == "daqp"])
+
+
 def parse_override(text: str) -> tuple[str, Any]:
     """`key=value` from the command line; the value is read as TOML (`[0, 0, 45]`, `1e-3`, `"piqp"`) or else
     taken as a bare string."""
@@ -124,11 +130,12 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
         k_posture=t.float("k_posture", defaults.k_posture, minimum=0.0, maximum=100.0),
         k_orientation=t.float("k_orientation", defaults.k_orientation, positive=True, maximum=100.0),
         eps=t.float("eps", defaults.eps, positive=True, maximum=1.0),
+        eps_primary=t.float("eps_primary", defaults.eps_primary, positive=True, maximum=1.0),
         d_s=t.float("d_s", defaults.d_s, minimum=0.0, maximum=0.5),
         d_activation=t.float("d_activation", defaults.d_activation, positive=True, maximum=1.0),
         xi=t.float("xi", defaults.xi, positive=True, maximum=1.0),
         collision_decel=t.float("collision_decel", defaults.collision_decel, positive=True),
-        solver=t.str("solver", defaults.solver),
+        solver=t.str("solver", defaults.solver, choices=solver_choices()),
     )
     if settings.d_activation <= settings.d_s:
         raise t.error("d_activation", f"must be larger than d_s = {settings.d_s}")

@@ -52,7 +52,7 @@ class HierarchicalController:
             capsules, settings.d_s, settings.d_activation, settings.xi, settings.collision_decel, settings.dt
         )
         self.limits = JointLimitConstraint(robot.limits, nv, settings.dt)
-        self.hierarchy = StrictHierarchy(nv, make_backend(settings.solver))
+        self.hierarchy = StrictHierarchy(nv, make_backend(settings.solver), eps1=settings.eps_primary)
         self.v_prev = np.zeros(nv)
 
     # --- commands -------------------------------------------------------------------------------------------

@@ -19,6 +19,7 @@ class ControllerSettings:
     k_posture: float = 1.0
     k_orientation: float = 1.0
     eps: float = 1e-3  # level-2 regularization on ||v||^2
+    eps_primary: float = 1e-4  # level-1 damping: damped least squares, no chattering near singularities
     d_s: float = 0.03  # safety distance between capsules
     d_activation: float = 0.10  # pairs closer than this get a damper row
     xi: float = 0.5

@@ -106,6 +106,7 @@ class ScenarioRunner:
         qs[0] = q
         err = np.zeros(T)
         step_time = np.zeros(steps)
+        parts: dict[str, np.ndarray] = {}
         residual = np.zeros(steps)
         lin = np.zeros(steps)
         ang = np.zeros(steps)
@@ -128,6 +129,8 @@ class ScenarioRunner:
             t0 = time.perf_counter()
             res = self.controller.step(q, features) if vs else self.controller.step(q)
             step_time[k] = time.perf_counter() - t0
+            for part, seconds in res.timing.items():
+                parts.setdefault(part, np.zeros(steps))[k] = seconds
             q_next, v_real = sim.step(q, res.v, dt)
             h = sim.integrated_momentum(q, q_next, dt)
             lin[k], ang[k] = np.linalg.norm(h[:3]), np.linalg.norm(h[3:])
@@ -185,7 +188,7 @@ class ScenarioRunner:
             }
         )
         arrays = {"error": err, "step_time_s": step_time, "min_distance_m": min_dist,
-                  "momentum_residual": residual}
+                  "momentum_residual": residual, **{f"step_time_{p}_s": a for p, a in parts.items()}}
         if vs:
             arrays["s"] = s_hist
             arrays["s_d"] = np.asarray(self.targets[-1][1])

@@ -1,0 +1,271 @@
+"""A baseline controller on PlaCo's `KinematicsSolver`, for comparison with the strict hierarchy.
+
+One weighted QP in joint displacements `dq` per step, with PlaCo's own tasks and constraints:
+
+- hard: zero centroidal angular momentum (`CentroidalMomentumTask`), CoM held at its reset position (`CoMTask`),
+  base orientation (`OrientationTask`) on a target moved each step by `R exp(k_orientation dt log(R^T R_des))`
+  (PlaCo solves for `dq` toward full-error targets, so a gain is imposed by moving the target);
+- soft: posture toward `q_d` with a target moved by `k_posture dt (q_d - q)`, plus a regularization `eps ||dq||^2`
+  (the hierarchy's level-2 cost, scaled by `dt^2`);
+- constraints: joint position and velocity limits (`robot.limits`) and self-collision constraints on the same
+  capsules and pairs as the `CapsuleSet`, with margin `d_s`.
+
+PlaCo has no strict hierarchy, no acceleration limits and no collision damper: a step that makes the hard rows
+infeasible fails (status "qp_failed", the command is then zero). PlaCo loads the URDF through its own Pinocchio
+model; configurations and velocities are mapped to and from `RobotModel.model` by joint name.
+"""
+
+from __future__ import annotations
+
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import coal
+import numpy as np
+import pinocchio as pin
+import placo
+
+from app.control.types import ControllerSettings, StepResult
+from app.model.capsules import CapsuleSet
+from app.model.robot_model import RobotModel
+
+MODE = "base_orientation"
+_FINITE_VELOCITY = 1e3  # rad/s: stands for "no limit" (PlaCo writes dt * v_max into its QP)
+
+
+def _kinematic_urdf(urdf_path: Path) -> str:
+    """URDF text without `<visual>` and `<collision>` elements.
+
+    The baseline replaces the collision model with capsules and never draws, so the meshes are not needed: this
+    skips resolving `package://` URIs (PlaCo's RobotWrapper has no package_dirs) and loading meshes (seconds).
+    """
+    root = ET.parse(urdf_path).getroot()
+    for link in root.iter("link"):
+        for tag in ("visual", "collision"):
+            for element in link.findall(tag):
+                link.remove(element)
+    return ET.tostring(root, encoding="unicode")
+
+
+def _check_mode(mode: str) -> None:
+    if mode != MODE:
+        raise ValueError(f"the PlaCo baseline supports only mode {MODE!r}, not {mode!r}")
+
+
+class PlacoBaselineController:
+    """Same interface as `HierarchicalController` in base-orientation mode."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        capsules: CapsuleSet,
+        settings: ControllerSettings,
+        mode: str = MODE,
+    ):
+        _check_mode(mode)
+        self.robot = robot
+        self.capsules = capsules
+        self.settings = settings
+        self.mode = mode
+        self.dt = settings.dt
+        self.k_orientation = settings.k_orientation
+        self.k_posture = settings.k_posture
+        self.model = robot.model
+        self.data = robot.model.createData()
+
+        self.wrapper = placo.RobotWrapper(str(robot.package_dir), 0, _kinematic_urdf(robot.urdf_path))
+        self._map_joints()
+        self._set_limits()
+        self._set_capsules()
+        self.base_frame, self._R_base_frame = self._base_frame()
+        self._build_solver()
+
+        self.R_des = np.eye(3)
+        self.com_target = np.zeros(3)
+        self._q_d = robot.q_d[7:].copy()
+        self.reset(robot.q_d)
+
+    # --- model mapping ----------------------------------------------------------------------------------------
+    def _map_joints(self) -> None:
+        """Index maps between Pinocchio's q/v (RobotModel) and PlaCo's, by joint name.
+
+        `placo_q[self.q_index] = q` and `v = placo_dq[self.v_index] / dt`. Joints PlaCo has but the RobotModel
+        locked stay at their neutral value and are masked in the solver.
+        """
+        pm, m = self.wrapper.model, self.model
+        if pm.nvs[1] != 6 or pm.nqs[1] != 7:
+            raise RuntimeError("PlaCo's model has no free-flyer root joint")
+        q_index, v_index = list(range(7)), list(range(6))
+        for name in self.robot.joint_names:
+            if not pm.existJointName(name):
+                raise RuntimeError(f"joint {name!r} is in the RobotModel but not in PlaCo's model")
+            j = pm.getJointId(name)
+            q_index.append(pm.idx_qs[j])
+            v_index.append(pm.idx_vs[j])
+        self.q_index = np.array(q_index, dtype=int)
+        self.v_index = np.array(v_index, dtype=int)
+        self.locked = [pm.names[j] for j in range(2, pm.njoints) if not m.existJointName(pm.names[j])]
+        self._placo_q = pin.neutral(pm)
+
+    def to_placo_q(self, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        out = self._placo_q.copy() if out is None else out
+        out[self.q_index] = q
+        return out
+
+    def from_placo_q(self, q_placo: np.ndarray) -> np.ndarray:
+        return np.asarray(q_placo)[self.q_index]
+
+    def to_placo_v(self, v: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.wrapper.model.nv)
+        out[self.v_index] = v
+        return out
+
+    def from_placo_v(self, v_placo: np.ndarray) -> np.ndarray:
+        return np.asarray(v_placo)[self.v_index]
+
+    def _set_limits(self) -> None:
+        """PlaCo reads its limits from its model: write `robot.limits` (with margin, capped velocities) there."""
+        lim, w = self.robot.limits, self.wrapper
+        for i, name in enumerate(self.robot.joint_names):
+            w.set_joint_limits(name, float(lim.q_lower[i]), float(lim.q_upper[i]))
+            v_max = float(lim.v_max[i])
+            w.set_velocity_limit(name, v_max if np.isfinite(v_max) else _FINITE_VELOCITY)
+
+    def _set_capsules(self) -> None:
+        """Replace PlaCo's collision model, in place, by the CapsuleSet's capsules and listed pairs.
+
+        A capsule is `coal.Capsule(radius, full length)` about its local z, centred on the segment midpoint.
+        """
+        pm, gm = self.wrapper.model, self.wrapper.collision_model
+        gm.removeAllCollisionPairs()
+        while gm.ngeoms:
+            gm.removeGeometryObject(gm.geometryObjects[gm.ngeoms - 1].name)
+        for spec in self.capsules.specs:
+            fid = pm.getFrameId(spec.frame)
+            if fid >= len(pm.frames):
+                raise RuntimeError(f"capsule frame {spec.frame!r} is not in PlaCo's model")
+            frame = pm.frames[fid]
+            length = float(np.linalg.norm(np.asarray(spec.p2) - np.asarray(spec.p1)))
+            placement = frame.placement * CapsuleSet._axis_placement(spec)
+            obj = pin.GeometryObject(
+                spec.name, frame.parentJoint, fid, placement, coal.Capsule(float(spec.radius), length)
+            )
+            gm.addGeometryObject(obj)
+        for i, j in self.capsules.pairs:
+            gm.addCollisionPair(pin.CollisionPair(int(i), int(j)))
+
+    def _base_frame(self) -> tuple[str, np.ndarray]:
+        """The body frame of the root link (the orientation task's frame) and its rotation in the base joint."""
+        pm = self.wrapper.model
+        for frame in pm.frames:
+            if frame.parentJoint == 1 and frame.type == pin.FrameType.BODY:
+                return frame.name, frame.placement.rotation.copy()
+        raise RuntimeError("no body frame on PlaCo's root joint")
+
+    def _build_solver(self) -> None:
+        s = self.settings
+        solver = placo.KinematicsSolver(self.wrapper)
+        solver.dt = self.dt
+        solver.enable_joint_limits(True)
+        solver.enable_velocity_limits(True)
+        for name in self.locked:
+            solver.mask_dof(name)
+        self._momentum = solver.add_centroidal_momentum_task(np.zeros(3))
+        self._momentum.configure("angular_momentum", "hard", 1.0)
+        self._com = solver.add_com_task(np.zeros(3))
+        self._com.configure("com", "hard", 1.0)
+        self._orientation = solver.add_orientation_task(self.base_frame, np.eye(3))
+        self._orientation.configure("base_orientation", "hard", 1.0)
+        self._posture_names = list(self.robot.joint_names)
+        self._posture = solver.add_joints_task()
+        self._posture.set_joints(dict(zip(self._posture_names, self.robot.q_d[7:].tolist(), strict=True)))
+        self._posture.configure("posture", "soft", 1.0)
+        self._regularization = solver.add_regularization_task(s.eps)
+        self._collisions = None
+        if len(self.capsules.pairs):
+            self._collisions = solver.add_avoid_self_collisions_constraint()
+            self._collisions.configure("self_collisions", "hard", 1.0)
+            self._collisions.self_collisions_margin = s.d_s
+            self._collisions.self_collisions_trigger = max(s.d_activation, s.d_s)
+        self.solver = solver
+
+    # --- commands ---------------------------------------------------------------------------------------------
+    def reset(self, q: np.ndarray, features=None) -> None:
+        """At rest, targets seeded from `q`: the orientation target is the current base orientation and the CoM
+        target the current CoM, so nothing moves until a target changes."""
+        self._seed_targets(q)
+
+    def _seed_targets(self, q: np.ndarray) -> None:
+        m, d = self.model, self.data
+        pin.centerOfMass(m, d, q)
+        self.R_des = d.oMi[1].rotation.copy()
+        self.com_target = d.com[0].copy()
+        self._com.target_world = self.com_target
+
+    def set_mode(self, mode: str, q: np.ndarray, features=None) -> None:
+        _check_mode(mode)
+        self.mode = mode
+        self._seed_targets(q)
+
+    def set_orientation_target(self, R_des: np.ndarray) -> None:
+        self.R_des = np.array(R_des, dtype=float)
+
+    def set_gains(self, lambda_: float | None = None, k_posture: float | None = None,
+                  k_orientation: float | None = None, d_s: float | None = None) -> None:
+        """`lambda_` (visual servoing) does not apply to this baseline and is ignored."""
+        if k_posture is not None:
+            self.k_posture = k_posture
+        if k_orientation is not None:
+            self.k_orientation = k_orientation
+        if d_s is not None and self._collisions is not None:
+            self._collisions.self_collisions_margin = d_s
+            self._collisions.self_collisions_trigger = max(self.settings.d_activation, d_s)
+
+    # --- the control step -------------------------------------------------------------------------------------
+    def step(self, q: np.ndarray, features=None) -> StepResult:
+        """One PlaCo solve at `q`; returns `v = dq / dt` in Pinocchio's convention. Does not integrate."""
+        clock = time.perf_counter
+        m, d, dt = self.model, self.data, self.dt
+        t0 = clock()
+        Ag = pin.computeCentroidalMap(m, d, q)
+        R = d.oMi[1].rotation
+        state_q = self.wrapper.state.q
+        state_q[self.q_index] = q
+        self.wrapper.update_kinematics()
+        t1 = clock()
+
+        e = pin.log3(R.T @ self.R_des)
+        self._orientation.R_world_frame = R @ pin.exp3(self.k_orientation * dt * e) @ self._R_base_frame
+        q_j = q[7:]
+        posture = q_j + (self.k_posture * dt) * (self._q_d - q_j)
+        self._posture.set_joints(dict(zip(self._posture_names, posture.tolist(), strict=True)))
+        t2 = clock()
+
+        status = "ok"
+        try:
+            dq = self.solver.solve(False)
+        except RuntimeError:
+            dq = None
+        t3 = clock()
+        if dq is None or not np.all(np.isfinite(dq)):
+            v = np.zeros(m.nv)
+            status = "qp_failed"
+        else:
+            v = dq[self.v_index]
+            v /= dt
+
+        pin.updateFramePlacements(m, d)
+        min_distance = float("inf")
+        if len(self.capsules.pairs):
+            a, b = self.capsules.world_segments(d)
+            min_distance = float(np.min(self.capsules.distances(a, b).d))
+        t4 = clock()
+        return StepResult(
+            v=v,
+            status=status,
+            task_error=float(np.linalg.norm(e)),
+            momentum_residual=float(np.linalg.norm(Ag @ v)),
+            min_distance=min_distance,
+            timing={"kinematics": t1 - t0, "tasks": t2 - t1, "qp": t3 - t2, "collision": t4 - t3},
+        )

@@ -1,0 +1,89 @@
+"""Bad scenarios, unknown robots and features outside the image: a clear error naming the key, exit code 2."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from app.config.errors import ConfigError
+from app.config.robot import load_robot_config
+from app.config.scenario import load_scenario
+from app.runner.run import ScenarioRunner
+from tests.conftest import SCENARIOS
+
+BASE = """
+robot = "g1"
+mode = "base_orientation"
+duration_s = 1.0
+[target]
+base_rpy_deg = [0, 0, 45]
+"""
+
+
+def write(tmp_path, text, name="s.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        (BASE.replace("duration_s = 1.0", "duration_s = -1"), "duration_s"),
+        (BASE.replace("duration_s = 1.0", 'duration_s = "long"'), "duration_s"),
+        (BASE.replace('mode = "base_orientation"', 'mode = "dance"'), "mode"),
+        (BASE.replace("[0, 0, 45]", "[0, 45]"), "target.base_rpy_deg"),
+        (BASE.replace("[0, 0, 45]", '[0, 0, "x"]'), "target.base_rpy_deg[2]"),
+        (BASE + "lamda = 2\n", "target.lamda"),
+        (BASE.replace("duration_s = 1.0", "duration_s = 1.0\nlamda = 2"), "lamda"),
+        (BASE.replace("duration_s = 1.0", "duration_s = 1.0\nd_s = 0.2\nd_activation = 0.1"), "d_activation"),
+        (BASE.replace("duration_s = 1.0", 'duration_s = 1.0\nsolver = "nope"'), "solver"),
+        (BASE.replace('mode = "base_orientation"', 'mode = "visual_servoing"'), "target.desired_camera_rpy_deg"),
+        (BASE.replace('[target]', '[[changes]]\nat_s = 5.0\nbase_rpy_deg = [0, 0, 1]\n[target]'), "changes[0].at_s"),
+    ],
+)
+def test_bad_scenario_names_the_key(tmp_path, text, key):
+    with pytest.raises(ConfigError) as info:
+        load_scenario(write(tmp_path, text))
+    assert info.value.key == key
+    assert key in str(info.value)
+
+
+def test_malformed_toml_names_the_file(tmp_path):
+    path = write(tmp_path, "robot = \n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_scenario(path)
+
+
+def test_unknown_robot_lists_the_known_ones():
+    with pytest.raises(ConfigError, match=r"unknown robot 'atlas' \(known: g1, talos\)"):
+        load_robot_config("atlas")
+
+
+def test_features_outside_the_image_are_refused(g1, tmp_path):
+    sc = load_scenario(SCENARIOS / "g1_vs_pan25_tilt10.toml", ["target.desired_camera_rpy_deg=[0, -40, 0]"])
+    with pytest.raises(ConfigError, match="outside the 320 x 240 image") as info:
+        ScenarioRunner(sc, robot=g1)
+    assert info.value.key == "target.desired_camera_rpy_deg"
+    text = BASE.replace('mode = "base_orientation"', 'mode = "visual_servoing"').replace(
+        "base_rpy_deg = [0, 0, 45]", "desired_image_points = [[0.9, 0], [1, 0], [1, 0.1], [0.9, 0.1]]")
+    with pytest.raises(ConfigError, match="outside") as info:
+        ScenarioRunner(load_scenario(write(tmp_path, text)), robot=g1)
+    assert info.value.key == "target.desired_image_points"
+
+
+def test_cli_exits_2_and_writes_nothing(tmp_path):
+    bad = write(tmp_path, BASE.replace("[0, 0, 45]", "[0, 45]"))
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "run", str(bad), "--out", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "target.base_rpy_deg: expected 3 numbers" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not out.exists()
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "run", str(SCENARIOS / "g1_yaw_90.toml"), "--out",
+                           str(out), "--set", 'robot="atlas"'], capture_output=True, text=True)
+    assert proc.returncode == 2 and "unknown robot 'atlas'" in proc.stderr
+    assert not out.exists()
