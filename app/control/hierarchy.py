@@ -100,7 +100,7 @@ class StrictHierarchy:
         lb_pv, ub_pv = c.lb[6:], c.ub[6:]
         lb = np.maximum(lb_pv, np.minimum(c.lb_acc[6:], ub_pv))
         ub = np.minimum(ub_pv, np.maximum(c.ub_acc[6:], lb_pv))
-        if np.any(lb > np.maximum(lb_pv, c.lb_acc[6:])) or np.any(ub < np.minimum(ub_pv, c.ub_acc[6:])):
+        if np.any(np.maximum(lb_pv, c.lb_acc[6:]) > np.minimum(ub_pv, c.ub_acc[6:])):
             relaxed.append("acceleration_limits")
         h = np.concatenate([h_base, h_coll])
         x1 = self._solve(P1, q1, self._no_eq, self._no_b, G, h, lb, ub)

@@ -2,17 +2,21 @@
 
 One weighted QP in joint displacements `dq` per step, with PlaCo's own tasks and constraints:
 
-- hard: zero centroidal angular momentum (`CentroidalMomentumTask`), CoM held at its reset position (`CoMTask`),
-  base orientation (`OrientationTask`) on a target moved each step by `R exp(k_orientation dt log(R^T R_des))`
+- hard: zero centroidal angular momentum (`CentroidalMomentumTask`), CoM held where it is (`CoMTask` targeted
+  at the current CoM each step, i.e. zero linear momentum, as the hierarchy's `A v = 0`), and the base
+  orientation (`OrientationTask`) on a target moved each step to `R exp(k_orientation dt log(R^T R_des))`
   (PlaCo solves for `dq` toward full-error targets, so a gain is imposed by moving the target);
-- soft: posture toward `q_d` with a target moved by `k_posture dt (q_d - q)`, plus a regularization `eps ||dq||^2`
-  (the hierarchy's level-2 cost, scaled by `dt^2`);
-- constraints: joint position and velocity limits (`robot.limits`) and self-collision constraints on the same
-  capsules and pairs as the `CapsuleSet`, with margin `d_s`.
+- soft: posture toward `q_d` on a target moved by `k_posture dt (q_d - q)`, plus a regularization
+  `eps ||dq||^2` (the hierarchy's level-2 cost, times `dt^2`);
+- constraints: joint position and velocity limits (`robot.limits`) and self-collision constraints on the
+  CapsuleSet's capsules and pairs, with margin `d_s`.
 
-PlaCo has no strict hierarchy, no acceleration limits and no collision damper: a step that makes the hard rows
-infeasible fails (status "qp_failed", the command is then zero). PlaCo loads the URDF through its own Pinocchio
-model; configurations and velocities are mapped to and from `RobotModel.model` by joint name.
+PlaCo has no strict hierarchy, no acceleration limits and no collision damper. When the hard orientation step is
+infeasible (typically the rate `k_orientation |e|` needs more than the joint velocity or position limits allow),
+the step is solved again with the orientation task "scaled" (PlaCo's priority that shrinks a task's step until
+the hard rows hold): status "relaxed", `relaxed == ("base_orientation",)`. If that fails too the command is
+zero, status "qp_failed". PlaCo loads the URDF into its own Pinocchio model; configurations and velocities are
+mapped to and from `RobotModel.model` by joint name.
 """
 
 from __future__ import annotations
@@ -62,8 +66,12 @@ class PlacoBaselineController:
         capsules: CapsuleSet,
         settings: ControllerSettings,
         mode: str = MODE,
+        scale_when_infeasible: bool = True,
     ):
+        """`scale_when_infeasible=False` keeps the orientation task strictly hard: an infeasible step is then a
+        "qp_failed" zero command."""
         _check_mode(mode)
+        self.scale_when_infeasible = scale_when_infeasible
         self.robot = robot
         self.capsules = capsules
         self.settings = settings
@@ -82,7 +90,6 @@ class PlacoBaselineController:
         self._build_solver()
 
         self.R_des = np.eye(3)
-        self.com_target = np.zeros(3)
         self._q_d = robot.q_d[7:].copy()
         self.reset(robot.q_d)
 
@@ -192,16 +199,15 @@ class PlacoBaselineController:
 
     # --- commands ---------------------------------------------------------------------------------------------
     def reset(self, q: np.ndarray, features=None) -> None:
-        """At rest, targets seeded from `q`: the orientation target is the current base orientation and the CoM
-        target the current CoM, so nothing moves until a target changes."""
+        """At rest, the orientation target seeded from the current base orientation: nothing moves until a
+        target changes. (The controller keeps no other state between steps.)"""
         self._seed_targets(q)
 
     def _seed_targets(self, q: np.ndarray) -> None:
         m, d = self.model, self.data
-        pin.centerOfMass(m, d, q)
+        pin.forwardKinematics(m, d, q)
         self.R_des = d.oMi[1].rotation.copy()
-        self.com_target = d.com[0].copy()
-        self._com.target_world = self.com_target
+        self.wrapper.state.q[:] = self.to_placo_q(q)  # also puts joints locked in RobotModel back at neutral
 
     def set_mode(self, mode: str, q: np.ndarray, features=None) -> None:
         _check_mode(mode)
@@ -235,6 +241,7 @@ class PlacoBaselineController:
         self.wrapper.update_kinematics()
         t1 = clock()
 
+        self._com.target_world = d.com[0]
         e = pin.log3(R.T @ self.R_des)
         self._orientation.R_world_frame = R @ pin.exp3(self.k_orientation * dt * e) @ self._R_base_frame
         q_j = q[7:]
@@ -242,15 +249,17 @@ class PlacoBaselineController:
         self._posture.set_joints(dict(zip(self._posture_names, posture.tolist(), strict=True)))
         t2 = clock()
 
-        status = "ok"
-        try:
-            dq = self.solver.solve(False)
-        except RuntimeError:
-            dq = None
+        status, relaxed = "ok", ()
+        dq = self._solve()
+        if dq is None and self.scale_when_infeasible:
+            self._orientation.configure("base_orientation", "scaled", 1.0)
+            dq = self._solve()
+            self._orientation.configure("base_orientation", "hard", 1.0)
+            status, relaxed = "relaxed", ("base_orientation",)
         t3 = clock()
-        if dq is None or not np.all(np.isfinite(dq)):
+        if dq is None:
             v = np.zeros(m.nv)
-            status = "qp_failed"
+            status, relaxed = "qp_failed", ()
         else:
             v = dq[self.v_index]
             v /= dt
@@ -261,11 +270,22 @@ class PlacoBaselineController:
             a, b = self.capsules.world_segments(d)
             min_distance = float(np.min(self.capsules.distances(a, b).d))
         t4 = clock()
+        # "qp" is PlaCo's whole solve (its task and collision rows are built inside); "collision" is the
+        # min-distance metric over the listed pairs.
         return StepResult(
             v=v,
             status=status,
             task_error=float(np.linalg.norm(e)),
             momentum_residual=float(np.linalg.norm(Ag @ v)),
             min_distance=min_distance,
+            relaxed=relaxed,
             timing={"kinematics": t1 - t0, "tasks": t2 - t1, "qp": t3 - t2, "collision": t4 - t3},
         )
+
+    def _solve(self) -> np.ndarray | None:
+        """PlaCo raises RuntimeError("QPError: ...") on an infeasible QP."""
+        try:
+            dq = self.solver.solve(False)
+        except RuntimeError:
+            return None
+        return dq if np.all(np.isfinite(dq)) else None
