@@ -1,0 +1,89 @@
+"""Every shipped scenario, run in full through the headless runner, meets the bounds of the controller issue."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from app.config.scenario import load_scenario
+from app.runner.run import ScenarioRunner, write_outputs
+from tests.conftest import SCENARIOS
+
+TASK_BOUNDS = {
+    "g1_yaw_90": ("final_orientation_error_deg", 0.5),
+    "g1_pitch_90": ("final_orientation_error_deg", 0.5),
+    "g1_roll_90": ("final_orientation_error_deg", 0.5),
+    "g1_vs_pan25_tilt10": ("final_feature_error", 1e-3),
+}
+
+
+def check_hard_bounds(s: dict) -> None:
+    assert s["max_momentum_residual"] < 1e-9
+    assert s["max_integrated_linear_momentum"] < 1e-6
+    assert s["max_integrated_angular_momentum"] < 1e-6
+    assert s["max_com_drift_m"] < 1e-4
+    assert s["min_capsule_distance_m"] >= s["safety_margin_m"] - 1e-3
+    assert s["qp_failures"] == 0
+    assert s["joint_limit_violations"] == 0
+    assert s["velocity_limit_violations"] == 0
+    assert s["acceleration_limit_violations"] == 0
+    assert s["max_velocity_reversals_per_s"] < 2
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in SCENARIOS.glob("g1_*.toml")))
+def test_shipped_scenario_meets_its_bounds(name, g1):
+    scenario = load_scenario(SCENARIOS / f"{name}.toml")
+    s = ScenarioRunner(scenario, robot=g1).run().summary
+    check_hard_bounds(s)
+    if name in TASK_BOUNDS:
+        key, bound = TASK_BOUNDS[name]
+        assert s[key] < bound, f"{key} = {s[key]}"
+    elif name == "g1_vs_optical_axis_90":
+        assert s["final_feature_error"] <= 0.5 * s["initial_feature_error"]
+    else:
+        pytest.fail(f"scenario {name} has no bound in this test: add one")
+
+
+@pytest.mark.parametrize("axis", ["yaw", "pitch", "roll"])
+def test_talos_runs_the_orientation_scenarios(axis):
+    scenario = load_scenario(SCENARIOS / f"g1_{axis}_90.toml", ['robot="talos"', "duration_s=5"])
+    s = ScenarioRunner(scenario).run().summary
+    check_hard_bounds(s)
+    assert s["final_orientation_error_deg"] < s["initial_orientation_error_deg"]
+
+
+def test_run_command_writes_summary_and_trajectory(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "app.cli", "run", str(SCENARIOS / "g1_yaw_90.toml"), "--out", str(out),
+         "--set", "duration_s=1", "--quiet"],
+        capture_output=True, text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "g1_yaw_90" in proc.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("robot", "mode", "controller", "duration_s", "dt", "steps", "final_orientation_error_deg",
+                "max_momentum_residual", "max_integrated_linear_momentum", "max_integrated_angular_momentum",
+                "max_com_drift_m", "min_capsule_distance_m", "safety_margin_m", "qp_failures",
+                "constraint_relaxations", "joint_limit_violations", "velocity_limit_violations",
+                "acceleration_limit_violations", "max_velocity_reversals_per_s", "step_time_ms_median",
+                "step_time_ms_p99"):
+        assert key in summary, key
+    traj = np.load(out / "trajectory.npz")
+    assert traj["q"].shape == (101, 36) and traj["v"].shape == (101, 35)
+    assert len(traj["joint_names"]) == 29
+    assert traj["t"][-1] == pytest.approx(1.0)
+
+
+def test_outputs_are_written_whole_or_not_at_all(tmp_path, g1):
+    scenario = load_scenario(SCENARIOS / "g1_yaw_90.toml", ["duration_s=0.05"])
+    result = ScenarioRunner(scenario, robot=g1).run()
+    result.arrays["bad"] = object()  # cannot be saved without pickling -> the write fails midway
+    with pytest.raises(ValueError):
+        write_outputs(result, tmp_path / "out")
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
