@@ -79,11 +79,15 @@ def test_run_command_writes_summary_and_trajectory(tmp_path):
     assert traj["t"][-1] == pytest.approx(1.0)
 
 
-def test_outputs_are_written_whole_or_not_at_all(tmp_path, g1):
+def test_outputs_are_written_whole_or_not_at_all(tmp_path, g1, monkeypatch):
     scenario = load_scenario(SCENARIOS / "g1_yaw_90.toml", ["duration_s=0.05"])
     result = ScenarioRunner(scenario, robot=g1).run()
-    result.arrays["bad"] = object()  # cannot be saved without pickling -> the write fails midway
-    with pytest.raises(ValueError):
+
+    def disk_full(*args, **kwargs):
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(np, "savez_compressed", disk_full)  # fails after summary.json is staged
+    with pytest.raises(OSError):
         write_outputs(result, tmp_path / "out")
-    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
-    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+    assert not (tmp_path / "out").exists()
+    assert list(tmp_path.iterdir()) == []  # no staging directory left behind

@@ -55,7 +55,11 @@ def segment_closest_points(a0, a1, b0, b1):
 
 
 class CapsuleSet:
-    """The robot's capsules (one per link group) and its collision pairs, bound to a Pinocchio model."""
+    """The robot's capsules (one per link group) and its collision pairs, bound to a Pinocchio model.
+
+    Everything per step is read from the joint placements `oMi` (one 4x4 read per distinct joint), which
+    `computeCentroidalMap` and `forwardKinematics` fill: frame placements are not needed.
+    """
 
     def __init__(self, model: pin.Model, specs: tuple[CapsuleSpec, ...], pairs: tuple[tuple[str, str], ...]):
         self.specs = specs
@@ -67,13 +71,18 @@ class CapsuleSet:
                 raise ConfigError(f"capsule.{c.name}.frame", f"no frame named {c.frame!r} in the model")
             self.frame_ids.append(model.getFrameId(c.frame))
         self.joint_ids = np.array([model.frames[f].parentJoint for f in self.frame_ids], dtype=int)
-        self.p1_local = np.array([c.p1 for c in specs]).reshape(-1, 3)
-        self.p2_local = np.array([c.p2 for c in specs]).reshape(-1, 3)
         self.radius = np.array([c.radius for c in specs], dtype=float)
         self.pairs = np.array([(index[a], index[b]) for a, b in pairs], dtype=int).reshape(-1, 2)
         self.pair_names = [f"{a}/{b}" for a, b in pairs]
+        # Capsule data in the frame of its parent joint: end points, and coal's axis frame (z along the segment).
+        jMf = [model.frames[f].placement for f in self.frame_ids]
+        placed = list(zip(jMf, specs, strict=True))
+        self.p1_joint = np.array([M.act(c.p1) for M, c in placed]).reshape(-1, 3)
+        self.p2_joint = np.array([M.act(c.p2) for M, c in placed]).reshape(-1, 3)
+        self._axis_joint = np.array([(M * self._axis_placement(c)).homogeneous for M, c in placed]).reshape(-1, 4, 4)
+        self._joints, self._joint_slot = np.unique(self.joint_ids, return_inverse=True)
         self._coal_geoms = [coal.Capsule(c.radius, float(np.linalg.norm(c.p2 - c.p1))) for c in specs]
-        self._axis_frames = [self._axis_placement(c) for c in specs]
+        self._coal_tf = [coal.Transform3s() for _ in specs]
         self._request = coal.DistanceRequest()
         self._result = coal.DistanceResult()
 
@@ -93,11 +102,15 @@ class CapsuleSet:
         return len(self.specs)
 
     def world_segments(self, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
-        """End points of every capsule in the world (K x 3 each); needs `updateFramePlacements` first."""
-        rot = np.array([data.oMf[f].rotation for f in self.frame_ids])
-        pos = np.array([data.oMf[f].translation for f in self.frame_ids])
-        a = np.einsum("kij,kj->ki", rot, self.p1_local) + pos
-        b = np.einsum("kij,kj->ki", rot, self.p2_local) + pos
+        """End points of every capsule in the world (K x 3 each), from `data.oMi`.
+
+        Also poses the coal geometries, for `coal_distances` on the same configuration.
+        """
+        H = np.array([data.oMi[int(j)].homogeneous for j in self._joints])[self._joint_slot]
+        rot, pos = H[:, :3, :3], H[:, :3, 3]
+        a = np.einsum("kij,kj->ki", rot, self.p1_joint) + pos
+        b = np.einsum("kij,kj->ki", rot, self.p2_joint) + pos
+        self._world_axis = H @ self._axis_joint
         return a, b
 
     def distances(self, a: np.ndarray, b: np.ndarray, pairs: np.ndarray | None = None) -> PairDistances:
@@ -120,20 +133,28 @@ class CapsuleSet:
             n=n,
         )
 
+    def coal_distances(self, pairs: np.ndarray) -> PairDistances:
+        """coal's distance and witness points for `pairs`, at the configuration of the last `world_segments`."""
+        k = len(pairs)
+        d, p_i, p_j, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3))
+        posed = set()
+        res, req = self._result, self._request
+        for r, (i, j) in enumerate(pairs.tolist()):
+            for c in (i, j):
+                if c not in posed:
+                    H = self._world_axis[c]
+                    self._coal_tf[c].setRotation(H[:3, :3])
+                    self._coal_tf[c].setTranslation(H[:3, 3])
+                    posed.add(c)
+            res.clear()
+            d[r] = coal.distance(self._coal_geoms[i], self._coal_tf[i], self._coal_geoms[j], self._coal_tf[j], req, res)
+            p_i[r] = res.getNearestPoint1()
+            p_j[r] = res.getNearestPoint2()
+            n[r] = res.normal
+        return PairDistances(pair_index=np.arange(k), d=d, p_i=p_i, p_j=p_j, n=n)
+
     def coal_distance(self, data: pin.Data, i: int, j: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        """coal's distance between capsules i and j: (d, p_i, p_j, n from i to j), witness points in the world."""
-        tf_i = data.oMf[self.frame_ids[i]] * self._axis_frames[i]
-        tf_j = data.oMf[self.frame_ids[j]] * self._axis_frames[j]
-        self._result.clear()
-        d = coal.distance(
-            self._coal_geoms[i],
-            coal.Transform3s(tf_i.rotation, tf_i.translation),
-            self._coal_geoms[j],
-            coal.Transform3s(tf_j.rotation, tf_j.translation),
-            self._request,
-            self._result,
-        )
-        p_i = np.array(self._result.getNearestPoint1())
-        p_j = np.array(self._result.getNearestPoint2())
-        n = np.array(self._result.normal)
-        return float(d), p_i, p_j, n
+        """coal's distance between capsules i and j at `data`: (d, p_i, p_j, n from i to j), in the world."""
+        self.world_segments(data)
+        r = self.coal_distances(np.array([[i, j]]))
+        return float(r.d[0]), r.p_i[0], r.p_j[0], r.n[0]

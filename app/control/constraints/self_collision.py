@@ -56,12 +56,8 @@ class SelfCollisionConstraint:
             return CollisionRows(np.zeros((0, nv)), np.zeros(0), self._empty_names, float(dist.d[k_min]),
                                  caps.pair_names[k_min])
         pairs = caps.pairs[active]
-        d = np.empty(len(active))
-        p1 = np.empty((len(active), 3))
-        p2 = np.empty((len(active), 3))
-        n = np.empty((len(active), 3))
-        for r, (i, j) in enumerate(pairs):
-            d[r], p1[r], p2[r], n[r] = caps.coal_distance(state.data, int(i), int(j))
+        witness = caps.coal_distances(pairs)
+        d, p1, p2, n = witness.d, witness.p_i, witness.p_j, witness.n
         J1 = state.point_jacobian_along(caps.joint_ids[pairs[:, 0]], p1, n)
         J2 = state.point_jacobian_along(caps.joint_ids[pairs[:, 1]], p2, n)
         margin = d - self.d_s
