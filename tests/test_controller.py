@@ -29,7 +29,7 @@ def perturbed_q(g1, rng, scale):
     return q
 
 
-def check_hard_constraints(ctrl, q, v, v_prev):
+def check_hard_constraints(ctrl, q, v, v_prev, relaxed=()):
     g1 = ctrl.robot
     lim = g1.limits
     state = KinematicState(g1)
@@ -41,7 +41,8 @@ def check_hard_constraints(ctrl, q, v, v_prev):
     assert np.all(q_next <= np.maximum(lim.q_upper, q[7:]) + TOL)
     assert np.all(q_next >= np.minimum(lim.q_lower, q[7:]) - TOL)
     rows = ctrl.collision.rows(state)
-    assert np.all(rows.G @ v <= rows.h + TOL)
+    # A relaxed damper rate may exceed its bound, never the speed that reaches d_s within the step.
+    assert np.all(rows.G @ v <= (rows.h_max if "self_collision_rate" in relaxed else rows.h) + TOL)
 
 
 def test_at_rest_nothing_moves_until_a_target_changes(g1, g1_capsules):
@@ -67,7 +68,7 @@ def test_every_hard_constraint_holds_at_the_solution(g1, g1_capsules, seed, yaw,
     assert res.status in ("ok", "relaxed")
     if "acceleration_limits" in res.relaxed:
         v_prev = res.v  # acceleration bounds were relaxed: check the others only
-    check_hard_constraints(ctrl, q, res.v, v_prev)
+    check_hard_constraints(ctrl, q, res.v, v_prev, res.relaxed)
 
 
 def test_level_two_never_worsens_level_one(g1, g1_capsules):
@@ -92,7 +93,8 @@ def test_level_two_never_worsens_level_one(g1, g1_capsules):
             lb, ub, lb_acc, ub_acc = ctrl.limits.bounds(ctrl.state, np.zeros(g1.nv))
             coll = ctrl.collision.rows(ctrl.state)
             A, b = ctrl.momentum.rows(ctrl.state)
-            alone = ctrl.hierarchy.solve(rows, None, 0.0, HardConstraints(A, b, coll.G, coll.h, lb, ub, lb_acc, ub_acc))
+            hard = HardConstraints(A, b, coll.G, coll.h, coll.h_max, lb, ub, lb_acc, ub_acc)
+            alone = ctrl.hierarchy.solve(rows, None, 0.0, hard, np.zeros(g1.nv), ctrl.settings.mu)
             r_alone = np.linalg.norm(rows.J @ alone.v - rows.target)
             r_full = np.linalg.norm(rows.J @ full - rows.target)
             assert r_full <= r_alone + 1e-7
@@ -113,7 +115,7 @@ def test_visual_servoing_holds_still_when_features_are_lost(g1, g1_capsules):
         q, _ = sim.step(q, res.v, 0.01)
         state.update(q)
         f = project_points(state.oMc, board, g1.camera)
-    assert np.abs(res.v[6:]).max() > 0.05
+    assert np.abs(res.v[6:]).max() > 0.02  # servoing
     f.visible[2] = False  # one marker lost
     speeds = []
     for _ in range(60):

@@ -76,7 +76,7 @@ def test_collision_rows_match_finite_differences_of_distance(g1, g1_capsules):
     assert len(caps.pairs) > 0
     rng = np.random.default_rng(3)
     state = KinematicState(g1)
-    constraint = SelfCollisionConstraint(caps, d_s=0.03, d_activation=10.0, xi=0.5, decel=2.0, dt=0.01)
+    constraint = SelfCollisionConstraint(caps, d_s=0.03, d_activation=10.0, xi=0.5, a_max=g1.limits.a_max, dt=0.01)
     checked = 0
     for _ in range(5):
         q = random_q(g1, rng)

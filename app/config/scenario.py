@@ -130,11 +130,12 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
         k_posture=t.float("k_posture", defaults.k_posture, minimum=0.0, maximum=100.0),
         k_orientation=t.float("k_orientation", defaults.k_orientation, positive=True, maximum=100.0),
         eps=t.float("eps", defaults.eps, positive=True, maximum=1.0),
+        mu=t.float("mu", defaults.mu, minimum=0.0),
         eps_primary=t.float("eps_primary", defaults.eps_primary, positive=True, maximum=1.0),
         d_s=t.float("d_s", defaults.d_s, minimum=0.0, maximum=0.5),
         d_activation=t.float("d_activation", defaults.d_activation, positive=True, maximum=1.0),
         xi=t.float("xi", defaults.xi, positive=True, maximum=1.0),
-        collision_decel=t.float("collision_decel", defaults.collision_decel, positive=True),
+        brake_fraction=t.float("brake_fraction", defaults.brake_fraction, positive=True, maximum=1.0),
         solver=t.str("solver", defaults.solver, choices=solver_choices()),
     )
     if settings.d_activation <= settings.d_s:

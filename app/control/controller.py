@@ -49,7 +49,8 @@ class HierarchicalController:
         self.hold = HoldTask(nv)
         self.momentum = MomentumConstraint()
         self.collision = SelfCollisionConstraint(
-            capsules, settings.d_s, settings.d_activation, settings.xi, settings.collision_decel, settings.dt
+            capsules, settings.d_s, settings.d_activation, settings.xi, robot.limits.a_max, settings.dt,
+            settings.brake_fraction,
         )
         self.limits = JointLimitConstraint(robot.limits, nv, settings.dt)
         self.hierarchy = StrictHierarchy(nv, make_backend(settings.solver), eps1=settings.eps_primary)
@@ -98,7 +99,7 @@ class HierarchicalController:
         state = self.state
         state.update(q)
         t1 = clock()
-        coll = self.collision.rows(state)
+        coll = self.collision.rows(state, self.v_prev)
         t2 = clock()
         lb, ub, lb_acc, ub_acc = self.limits.bounds(state, self.v_prev)
         A, b = self.momentum.rows(state)
@@ -111,9 +112,9 @@ class HierarchicalController:
         else:
             task1 = self.visual.rows(state, features)
         task2 = None if hold else self.posture.rows(state)
-        constraints = HardConstraints(A, b, coll.G, coll.h, lb, ub, lb_acc, ub_acc)
+        constraints = HardConstraints(A, b, coll.G, coll.h, coll.h_max, lb, ub, lb_acc, ub_acc)
         t3 = clock()
-        res = self.hierarchy.solve(task1, task2, self.settings.eps, constraints)
+        res = self.hierarchy.solve(task1, task2, self.settings.eps, constraints, self.v_prev, self.settings.mu)
         t4 = clock()
 
         if res.failed:

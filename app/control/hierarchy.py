@@ -7,13 +7,14 @@ degrade level 1. `eps1` damps level 1 (damped least squares).
 
 Hard constraints: momentum `A v = b`, dampers `G v <= h` (self-collision), bounds from position and velocity
 limits, and acceleration bounds. `v = 0` satisfies all but the acceleration bounds, so a level-1 QP can only be
-infeasible through them and the way they combine with the rest. Relaxation, in this fixed order:
+infeasible through them and the way they combine with the rest (typically a damper whose row turns faster than
+the joints can brake). Relaxation, in this fixed order, each with slacks `s >= 0` weighted `w_slack ||s||^2`:
 
-1. `acceleration_limits`: where a joint's acceleration interval misses its position/velocity interval, the
-   smallest widening that meets it (closed form, per joint). If the QP is still infeasible, every acceleration
-   bound gets a slack `s >= 0` (`|v - v_prev| <= a_max dt + s`), weighted `w_slack ||s||^2`: the least
-   acceleration overshoot that restores feasibility.
-2. `self_collision`: each damper row gets a slack as well (`G v <= h + s`).
+1. `self_collision_rate`: the damper rows get slacks `G v <= h + s` capped at `h + s <= h_max`, the speed
+   that would reach `d_s` in one step: the approach *rate* is relaxed, never the safety distance.
+2. `acceleration_limits`: where a joint's acceleration interval misses its position/velocity interval, the
+   smallest widening that meets it (closed form, per joint); if still infeasible, every acceleration bound
+   gets a slack (`|v - v_prev| <= a_max dt + s`): the least overshoot that restores feasibility.
 
 Level 2 inherits the relaxed bounds (the level-1 slacks are added to the right-hand sides), so it is feasible
 whenever level 1 is; should it fail numerically, v1 is used. If level 1 fails after every relaxation, the
@@ -29,7 +30,7 @@ import numpy as np
 from app.control.qp import QP, QPBackend
 from app.control.tasks import TaskRows
 
-RELAXATION_ORDER = ("acceleration_limits", "self_collision")
+RELAXATION_ORDER = ("self_collision_rate", "acceleration_limits")
 
 
 @dataclass
@@ -38,6 +39,7 @@ class HardConstraints:
     b: np.ndarray
     G: np.ndarray
     h: np.ndarray
+    h_max: np.ndarray
     lb: np.ndarray
     ub: np.ndarray
     lb_acc: np.ndarray
@@ -68,6 +70,7 @@ class _Reduced:
     ua: np.ndarray
     D: np.ndarray
     d: np.ndarray
+    d_max: np.ndarray
 
 
 class StrictHierarchy:
@@ -105,6 +108,7 @@ class StrictHierarchy:
             ua=c.ub_acc[6:],
             D=c.G @ N,
             d=c.h - c.G @ v0,
+            d_max=c.h_max - c.G @ v0,
         )
 
     def _reduce_task(self, task: TaskRows, eps: float):
@@ -116,29 +120,33 @@ class StrictHierarchy:
         q = -JN.T @ r + eps * (N.T @ v0)
         return P, q
 
-    def solve(self, task1: TaskRows, task2: TaskRows | None, eps2: float, c: HardConstraints) -> HierarchyResult:
+    def solve(
+        self,
+        task1: TaskRows,
+        task2: TaskRows | None,
+        eps2: float,
+        c: HardConstraints,
+        v_prev: np.ndarray | None = None,
+        mu: float = 0.0,
+    ) -> HierarchyResult:
         red = self._eliminate_base(c)
         P1, q1 = self._reduce_task(task1, self.eps1)
+        if mu > 0.0 and v_prev is not None:
+            P1 = P1 + mu * self._eye
+            q1 = q1 - mu * v_prev[6:]
         relaxed: list[str] = []
 
-        # Attempt 1: the acceleration bounds intersected with the position/velocity box, all hard.
-        lb = np.maximum(red.lb, np.minimum(red.la, red.ub))
-        ub = np.minimum(red.ub, np.maximum(red.ua, red.lb))
-        if np.any(np.maximum(red.lb, red.la) > np.minimum(red.ub, red.ua)):
-            relaxed.append("acceleration_limits")
-        G = np.vstack([red.F, red.D])
-        h = np.concatenate([red.f, red.d])
-        x1 = self._solve(P1, q1, None, None, G, h, lb, ub)
+        # Attempt 1: all hard. Attempt 2: damper rates relaxed. Attempt 3: acceleration bounds too.
+        lb, ub = self._box(red, relaxed)
         d_used = red.d
+        x1 = self._solve(P1, q1, None, None, np.vstack([red.F, red.D]), np.concatenate([red.f, red.d]), lb, ub)
+        if x1 is None and len(red.d):
+            relaxed.append("self_collision_rate")
+            x1, _, _, d_used = self._solve_slack(P1, q1, red, lb, ub, soften_acc=False)
         if x1 is None:
-            # Attempt 2: slack on the acceleration bounds; attempt 3: on the dampers too.
             if "acceleration_limits" not in relaxed:
                 relaxed.append("acceleration_limits")
-            lb, ub = red.lb, red.ub
-            x1, la, ua, d_used = self._solve_slack(P1, q1, red, soften_dampers=False)
-            if x1 is None and len(red.d):
-                relaxed.append("self_collision")
-                x1, la, ua, d_used = self._solve_slack(P1, q1, red, soften_dampers=True)
+            x1, la, ua, d_used = self._solve_slack(P1, q1, red, red.lb, red.ub, soften_acc=True)
             if x1 is not None:
                 lb, ub = np.maximum(red.lb, la), np.minimum(red.ub, ua)
         if x1 is None:
@@ -173,34 +181,47 @@ class StrictHierarchy:
         sol = self.backend.solve(QP(P, q, A, b, G, h, lb, ub))
         return sol.x if sol.ok else None
 
-    def _solve_slack(self, P1, q1, red: _Reduced, soften_dampers: bool):
-        """Level 1 over [x; s]: one slack per acceleration bound (and per damper row if `soften_dampers`).
+    @staticmethod
+    def _box(red: _Reduced, relaxed: list[str]):
+        """Acceleration bounds intersected with the position/velocity box; where they miss it, the smallest
+        widening of the acceleration bound that meets it."""
+        lb = np.maximum(red.lb, np.minimum(red.la, red.ub))
+        ub = np.minimum(red.ub, np.maximum(red.ua, red.lb))
+        if np.any(np.maximum(red.lb, red.la) > np.minimum(red.ub, red.ua)):
+            relaxed.append("acceleration_limits")
+        return lb, ub
 
-        Returns x and the relaxed acceleration bounds and damper right-hand sides (None, ... on failure).
+    def _solve_slack(self, P1, q1, red: _Reduced, lb, ub, soften_acc: bool):
+        """Level 1 over [x; s]: a slack per damper row (capped so that `h + s <= h_max`) and, if `soften_acc`,
+        one per joint on its acceleration bounds (then `lb`, `ub` are the position/velocity box).
+
+        Returns x, the acceleration bounds and the damper right-hand sides in force (x None on failure).
         """
-        n, k = self.n, (len(red.d) if soften_dampers else 0)
-        m = n + k
+        n, k = self.n, len(red.d)
+        m_acc = n if soften_acc else 0
+        m = m_acc + k
         P = np.zeros((n + m, n + m))
         P[:n, :n] = P1
         P[n:, n:] = self.w_slack * np.eye(m)
         q = np.concatenate([q1, np.zeros(m)])
-        S_acc = np.zeros((2 * n, m))
-        S_acc[:n, :n] = -self._eye
-        S_acc[n:, :n] = -self._eye
-        S_damp = np.zeros((len(red.d), m))
-        if k:
-            S_damp[:, n:] = -np.eye(k)
-        G = np.vstack([
-            np.hstack([red.F, np.zeros((len(red.f), m))]),
-            np.hstack([np.vstack([self._eye, -self._eye]), S_acc]),
-            np.hstack([red.D, S_damp]),
-        ])
-        h = np.concatenate([red.f, red.ua, -red.la, red.d])
-        lb = np.concatenate([red.lb, np.zeros(m)])
-        ub = np.concatenate([red.ub, np.full(m, np.inf)])
-        x = self._solve(P, q, None, None, G, h, lb, ub)
+        blocks = [np.hstack([red.F, np.zeros((len(red.f), m))])]
+        rhs = [red.f]
+        if soften_acc:
+            S = np.zeros((2 * n, m))
+            S[:n, :n] = -self._eye
+            S[n:, :n] = -self._eye
+            blocks.append(np.hstack([np.vstack([self._eye, -self._eye]), S]))
+            rhs += [red.ua, -red.la]
+        S = np.zeros((k, m))
+        S[:, m_acc:] = -np.eye(k)
+        blocks.append(np.hstack([red.D, S]))
+        rhs.append(red.d)
+        slack_cap = np.maximum(red.d_max - red.d, 0.0)
+        x = self._solve(P, q, None, None, np.vstack(blocks), np.concatenate(rhs),
+                        np.concatenate([lb, np.zeros(m)]),
+                        np.concatenate([ub, np.full(m_acc, np.inf), slack_cap]))
         if x is None:
             return None, red.la, red.ua, red.d
         s = np.maximum(x[n:], 0.0)
-        d = red.d + s[n:] if k else red.d
-        return x[:n], red.la - s[:n], red.ua + s[:n], d
+        s_acc = s[:m_acc] if soften_acc else np.zeros(n)
+        return x[:n], red.la - s_acc, red.ua + s_acc, red.d + s[m_acc:]

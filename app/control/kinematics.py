@@ -61,5 +61,18 @@ class KinematicState:
         With WORLD joint Jacobians `J = [J_v; J_w]` (velocity of the body point at the world origin), a point p
         moves at `J_v v + J_w v x p`, so `n^T J_p = [n; p x n]^T J`.
         """
-        w = np.concatenate([normals, np.cross(points, normals)], axis=1)  # K x 6
+        w = np.concatenate([normals, cross(points, normals)], axis=1)  # K x 6
         return (w @ self.J_world) * self.joint_support[joint_ids]
+
+    def joint_twists(self, joint_ids: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """WORLD twists (K x 6, [linear at the origin; angular]) of the given joints' bodies at velocity v."""
+        return (self.joint_support[joint_ids] * v) @ self.J_world.T
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of K x 3 arrays (np.cross is several times slower on small arrays)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out

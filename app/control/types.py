@@ -19,11 +19,12 @@ class ControllerSettings:
     k_posture: float = 1.0
     k_orientation: float = 1.0
     eps: float = 1e-3  # level-2 regularization on ||v||^2
+    mu: float = 0.05  # level-1 weight on ||v_j - v_prev,j||^2
     eps_primary: float = 1e-4  # level-1 damping: damped least squares, no chattering near singularities
     d_s: float = 0.03  # safety distance between capsules
-    d_activation: float = 0.10  # pairs closer than this get a damper row
+    d_activation: float = 0.15  # pairs closer than this get a damper row
     xi: float = 0.5
-    collision_decel: float = 2.0  # m/s^2, braking deceleration allowed in distance space for the dampers
+    brake_fraction: float = 0.25  # share of a pair's joint-acceleration capability its damper may claim
     solver: str = "daqp"
 
 

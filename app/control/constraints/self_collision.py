@@ -5,10 +5,12 @@ For a pair (1, 2) at distance `d` with witness points p1, p2 and unit normal n f
 
     n^T (J_p1 - J_p2) v <= min(xi (d - d_s) / dt, u_brake(d - d_s))
 
-where `u_brake` is the speed that can still be braked at `collision_decel` before reaching `d_s` (see
-`braking_speed`), so the damper never asks for a deceleration the limbs cannot give. The bound is floored at 0:
+where `u_brake` is the speed that can still be braked before reaching `d_s` (see `braking_speed`) at the
+deceleration this pair can get from the joints: with the row `g = n^T (J_p1 - J_p2)`, the joint acceleration
+bounds change `g v` by at most `sum_i |g_i| a_max,i` per second, of which a fraction `brake_fraction` is
+claimed, so the damper never asks for a deceleration the limbs cannot give. The bound is floored at 0:
 a pair already closer than `d_s` may not get closer, and the QP stays feasible (v = 0 satisfies it).
-Only pairs closer than `d_activation` get a row.
+Only pairs closer than `d_activation`, now or within `horizon_s` at their current approach speed, get a row.
 """
 
 from __future__ import annotations
@@ -18,14 +20,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.control.constraints import braking_speed
-from app.control.kinematics import KinematicState
+from app.control.kinematics import KinematicState, cross
 from app.model.capsules import CapsuleSet
 
 
 @dataclass
 class CollisionRows:
     G: np.ndarray  # K x nv
-    h: np.ndarray  # K
+    h: np.ndarray  # K: the damper bound
+    h_max: np.ndarray  # K: `max(0, (d - d_s) / dt)`, the bound that only forbids reaching d_s in one step
     names: list[str]
     min_distance: float  # over every listed pair, m
     min_pair: str
@@ -34,37 +37,67 @@ class CollisionRows:
 class SelfCollisionConstraint:
     name = "self_collision"
 
-    def __init__(self, capsules: CapsuleSet, d_s: float, d_activation: float, xi: float, decel: float, dt: float):
+    def __init__(
+        self,
+        capsules: CapsuleSet,
+        d_s: float,
+        d_activation: float,
+        xi: float,
+        a_max: np.ndarray,
+        dt: float,
+        brake_fraction: float = 0.25,
+        horizon_s: float = 0.2,
+    ):
         self.capsules = capsules
         self.d_s = d_s
         self.d_activation = d_activation
         self.xi = xi
-        self.decel = decel
+        self.a_max = a_max
+        self.brake_fraction = brake_fraction
+        self.horizon_s = horizon_s
         self.dt = dt
         self._empty_names: list[str] = []
 
-    def rows(self, state: KinematicState) -> CollisionRows:
+    def _rows(self, state: KinematicState, pairs: np.ndarray, d, p1, p2, n):
+        """Damper rows `G v <= h` for the given pairs and witness points."""
+        caps = self.capsules
+        J1 = state.point_jacobian_along(caps.joint_ids[pairs[:, 0]], p1, n)
+        J2 = state.point_jacobian_along(caps.joint_ids[pairs[:, 1]], p2, n)
+        G = J1 - J2
+        decel = self.brake_fraction * (np.abs(G[:, 6:]) @ self.a_max) + 1e-9
+        margin = d - self.d_s
+        bound = np.minimum(self.xi * margin / self.dt, braking_speed(margin, decel, self.dt))
+        return G, np.maximum(bound, 0.0), np.maximum(margin / self.dt, 0.0)
+
+    def rows(self, state: KinematicState, v_prev: np.ndarray | None = None) -> CollisionRows:
+        """Rows for the pairs within `d_activation` now, or within `horizon_s` at their approach speed under
+        `v_prev` (a fast limb gets its damper before it is too late to brake)."""
         caps = self.capsules
         nv = state.robot.nv
         if len(caps.pairs) == 0:
-            return CollisionRows(np.zeros((0, nv)), np.zeros(0), self._empty_names, float("inf"), "")
+            return CollisionRows(np.zeros((0, nv)), np.zeros(0), np.zeros(0), self._empty_names, float("inf"), "")
         a, b = caps.world_segments(state.data)
         dist = caps.distances(a, b)
         k_min = int(np.argmin(dist.d))
-        active = np.flatnonzero(dist.d < self.d_activation)
+        d_pred = dist.d
+        if v_prev is not None:
+            twist = state.joint_twists(caps.joint_ids, v_prev)
+            i, j = caps.pairs[:, 0], caps.pairs[:, 1]
+            vel_i = twist[i, :3] + cross(twist[i, 3:], dist.p_i)
+            vel_j = twist[j, :3] + cross(twist[j, 3:], dist.p_j)
+            approach = np.einsum("ij,ij->i", dist.n, vel_i - vel_j)
+            d_pred = dist.d - np.maximum(approach, 0.0) * self.horizon_s
+        active = np.flatnonzero(d_pred < self.d_activation)
         if len(active) == 0:
-            return CollisionRows(np.zeros((0, nv)), np.zeros(0), self._empty_names, float(dist.d[k_min]),
-                                 caps.pair_names[k_min])
+            return CollisionRows(np.zeros((0, nv)), np.zeros(0), np.zeros(0), self._empty_names,
+                                 float(dist.d[k_min]), caps.pair_names[k_min])
         pairs = caps.pairs[active]
-        witness = caps.coal_distances(pairs)
-        d, p1, p2, n = witness.d, witness.p_i, witness.p_j, witness.n
-        J1 = state.point_jacobian_along(caps.joint_ids[pairs[:, 0]], p1, n)
-        J2 = state.point_jacobian_along(caps.joint_ids[pairs[:, 1]], p2, n)
-        margin = d - self.d_s
-        bound = np.minimum(self.xi * margin / self.dt, braking_speed(margin, self.decel, self.dt))
+        w = caps.coal_distances(pairs)
+        G, h, h_max = self._rows(state, pairs, w.d, w.p_i, w.p_j, w.n)
         return CollisionRows(
-            G=J1 - J2,
-            h=np.maximum(bound, 0.0),
+            G=G,
+            h=h,
+            h_max=h_max,
             names=[caps.pair_names[k] for k in active],
             min_distance=float(dist.d[k_min]),
             min_pair=caps.pair_names[k_min],

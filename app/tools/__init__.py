@@ -1,0 +1,1 @@
+"""Offline tools that generate committed robot data (capsule models, collision pairs) from the robot's URDF."""
