@@ -50,10 +50,16 @@ def test_shipped_scenario_meets_its_bounds(name, g1):
 
 @pytest.mark.parametrize("axis", ["yaw", "pitch", "roll"])
 def test_talos_runs_the_orientation_scenarios(axis):
-    scenario = load_scenario(SCENARIOS / f"g1_{axis}_90.toml", ['robot="talos"', "duration_s=5"])
+    """Talos's joint ranges stop it short of 90 deg pitch and roll (README): physics and safety still hold."""
+    scenario = load_scenario(SCENARIOS / f"g1_{axis}_90.toml", ['robot="talos"', "duration_s=8"])
     s = ScenarioRunner(scenario).run().summary
-    check_hard_bounds(s)
-    assert s["final_orientation_error_deg"] < s["initial_orientation_error_deg"]
+    assert s["max_momentum_residual"] < 1e-9
+    assert s["max_integrated_angular_momentum"] < 1e-6
+    assert s["max_com_drift_m"] < 1e-4
+    assert s["qp_failures"] == 0
+    assert s["joint_limit_violations"] == 0 and s["velocity_limit_violations"] == 0
+    assert s["min_capsule_distance_m"] >= s["safety_margin_m"] - 5e-3
+    assert s["final_orientation_error_deg"] < 0.75 * s["initial_orientation_error_deg"]
 
 
 def test_run_command_writes_summary_and_trajectory(tmp_path):
