@@ -1,7 +1,8 @@
 """The paper's controller: a strict two-level hierarchy under hard momentum, collision and limit constraints.
 
 It owns, explicitly, the only state carried between steps: the previous command `v_prev` (for the acceleration
-limits), the mode and the targets. Everything else is recomputed from `q` and the measured features each step.
+limits), the previous capsule distances (for the dampers' approach speeds), the mode and the targets.
+Everything else is recomputed from `q` and the measured features each step.
 """
 
 from __future__ import annotations
@@ -55,11 +56,13 @@ class HierarchicalController:
         self.limits = JointLimitConstraint(robot.limits, nv, settings.dt)
         self.hierarchy = StrictHierarchy(nv, make_backend(settings.solver), eps1=settings.eps_primary)
         self.v_prev = np.zeros(nv)
+        self._d_prev: np.ndarray | None = None  # capsule pair distances at the previous step
 
     # --- commands -------------------------------------------------------------------------------------------
     def reset(self, q: np.ndarray, features: FeatureMeasurement | None = None) -> None:
         """At rest, targets seeded from the current state: nothing moves until a target changes."""
         self.v_prev = np.zeros(self.robot.nv)
+        self._d_prev = None
         self.seed_targets(q, features)
 
     def seed_targets(self, q: np.ndarray, features: FeatureMeasurement | None = None) -> None:
@@ -99,7 +102,8 @@ class HierarchicalController:
         state = self.state
         state.update(q)
         t1 = clock()
-        coll = self.collision.rows(state, self.v_prev)
+        coll = self.collision.rows(state, self._d_prev)
+        self._d_prev = coll.d_all
         t2 = clock()
         lb, ub, lb_acc, ub_acc = self.limits.bounds(state, self.v_prev)
         A, b = self.momentum.rows(state)

@@ -94,10 +94,11 @@ class StrictHierarchy:
         self._eye = np.eye(nv - 6)
 
     def _eliminate_base(self, c: HardConstraints) -> _Reduced:
-        Ab, Aj = c.A[:, :6], c.A[:, 6:]
-        self._N[:6] = -np.linalg.solve(Ab, Aj)
-        self._v0[:6] = np.linalg.solve(Ab, c.b)
+        X = np.linalg.solve(c.A[:, :6], np.column_stack([c.A[:, 6:], c.b]))
+        self._N[:6] = -X[:, :-1]
+        self._v0[:6] = X[:, -1]
         N, v0 = self._N, self._v0
+        self._NtN = N[:6].T @ N[:6] + self._eye
         Nb = N[:6]
         return _Reduced(
             lb=c.lb[6:],
@@ -116,8 +117,8 @@ class StrictHierarchy:
         N, v0 = self._N, self._v0
         JN = task.J @ N
         r = task.target - task.J @ v0
-        P = JN.T @ JN + eps * (N.T @ N)
-        q = -JN.T @ r + eps * (N.T @ v0)
+        P = JN.T @ JN + eps * self._NtN
+        q = -JN.T @ r + eps * (N[:6].T @ v0[:6])
         return P, q
 
     def solve(

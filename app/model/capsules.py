@@ -1,8 +1,8 @@
 """Capsule geometry of a robot: world segments from `oMf`, and distances between capsule pairs.
 
-Two paths that must agree (tested): an exact batched numpy segment-segment distance over every pair, used to
-find the pairs within the activation distance and for metrics, and coal's GJK distance with witness points,
-used for the constraint rows of the pairs that are active.
+Two paths that must agree (tested): coal through Pinocchio's `computeDistances` over every listed pair in one
+C++ call (the controller's path: distances of all pairs, witness points of the active ones), and an exact
+batched numpy segment-segment distance (the offline tools' path, and a check on coal).
 """
 
 from __future__ import annotations
@@ -32,26 +32,22 @@ class PairDistances:
 def segment_closest_points(a0, a1, b0, b1):
     """Closest points between segments [a0, a1] and [b0, b1], batched over the first axis (N x 3 each).
 
-    Returns (s, t) with the points a0 + s (a1 - a0) and b0 + t (b1 - b0). Degenerate segments are points.
+    Returns (s, t) with the points a0 + s (a1 - a0) and b0 + t (b1 - b0) (Ericson, Real-Time Collision
+    Detection, 5.1.9). Parallel segments take an end point of the first; a zero-length segment is a point.
     """
     d1, d2, r = a1 - a0, b1 - b0, a0 - b0
-    a = np.einsum("ij,ij->i", d1, d1)
-    e = np.einsum("ij,ij->i", d2, d2)
-    f = np.einsum("ij,ij->i", d2, r)
-    c = np.einsum("ij,ij->i", d1, r)
-    b = np.einsum("ij,ij->i", d1, d2)
-    tiny = 1e-12
-    a_safe = np.where(a > tiny, a, 1.0)
-    e_safe = np.where(e > tiny, e, 1.0)
-    denom = a * e - b * b
-    s = np.where(denom > tiny * np.maximum(a * e, tiny), (b * f - c * e) / np.where(denom > 0, denom, 1.0), 0.0)
-    s = np.clip(s, 0.0, 1.0)
+    a = (d1 * d1).sum(1)
+    e = (d2 * d2).sum(1)
+    f = (d2 * r).sum(1)
+    c = (d1 * r).sum(1)
+    b = (d1 * d2).sum(1)
+    a_safe = np.maximum(a, 1e-12)
+    e_safe = np.maximum(e, 1e-12)
+    denom = np.maximum(a * e - b * b, 1e-12 * a_safe * e_safe)
+    s = np.clip((b * f - c * e) / denom, 0.0, 1.0)
     t = (b * s + f) / e_safe
     s = np.where(t < 0.0, np.clip(-c / a_safe, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / a_safe, 0.0, 1.0), s))
-    t = np.clip(t, 0.0, 1.0)
-    s = np.where(a > tiny, s, 0.0)
-    t = np.where(e > tiny, t, 0.0)
-    return s, t
+    return s, np.clip(t, 0.0, 1.0)
 
 
 class CapsuleSet:
@@ -85,6 +81,16 @@ class CapsuleSet:
         self._coal_tf = [coal.Transform3s() for _ in specs]
         self._request = coal.DistanceRequest()
         self._result = coal.DistanceResult()
+        self.geometry_model = pin.GeometryModel()
+        for k, c in enumerate(specs):
+            frame = model.frames[self.frame_ids[k]]
+            self.geometry_model.addGeometryObject(pin.GeometryObject(
+                c.name, frame.parentJoint, self.frame_ids[k], frame.placement * self._axis_placement(c),
+                self._coal_geoms[k]))
+        for i, j in self.pairs:
+            self.geometry_model.addCollisionPair(pin.CollisionPair(int(i), int(j)))
+        self.geometry_data = pin.GeometryData(self.geometry_model)
+        self._model = model
 
     @staticmethod
     def _axis_placement(c: CapsuleSpec) -> pin.SE3:
@@ -132,6 +138,25 @@ class CapsuleSet:
             p_j=cj - rj[:, None] * n,
             n=n,
         )
+
+    def compute_distances(self, data: pin.Data) -> np.ndarray:
+        """coal distances of every listed pair (one C++ call), from `data.oMi`; witness points via `witness`."""
+        pin.updateGeometryPlacements(self._model, data, self.geometry_model, self.geometry_data)
+        pin.computeDistances(self.geometry_model, self.geometry_data)
+        return np.fromiter((r.min_distance for r in self.geometry_data.distanceResults), float, len(self.pairs))
+
+    def witness(self, pair_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Witness points (on capsule i, on capsule j) and unit normal from i to j of the listed pairs
+        `pair_index`, from the last `compute_distances`."""
+        results = self.geometry_data.distanceResults
+        k = len(pair_index)
+        p_i, p_j, n = np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3))
+        for r, idx in enumerate(pair_index.tolist()):
+            res = results[idx]
+            p_i[r] = res.getNearestPoint1()
+            p_j[r] = res.getNearestPoint2()
+            n[r] = res.normal
+        return p_i, p_j, n
 
     def coal_distances(self, pairs: np.ndarray) -> PairDistances:
         """coal's distance and witness points for `pairs`, at the configuration of the last `world_segments`."""

@@ -11,6 +11,7 @@ bounds change `g v` by at most `sum_i |g_i| a_max,i` per second, of which a frac
 claimed, so the damper never asks for a deceleration the limbs cannot give. The bound is floored at 0:
 a pair already closer than `d_s` may not get closer, and the QP stays feasible (v = 0 satisfies it).
 Only pairs closer than `d_activation`, now or within `horizon_s` at their current approach speed, get a row.
+Distances and witness points come from coal.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.control.constraints import braking_speed
-from app.control.kinematics import KinematicState, cross
+from app.control.kinematics import KinematicState
 from app.model.capsules import CapsuleSet
 
 
@@ -32,6 +33,7 @@ class CollisionRows:
     names: list[str]
     min_distance: float  # over every listed pair, m
     min_pair: str
+    d_all: np.ndarray  # distance of every listed pair, m
 
 
 class SelfCollisionConstraint:
@@ -69,36 +71,36 @@ class SelfCollisionConstraint:
         bound = np.minimum(self.xi * margin / self.dt, braking_speed(margin, decel, self.dt))
         return G, np.maximum(bound, 0.0), np.maximum(margin / self.dt, 0.0)
 
-    def rows(self, state: KinematicState, v_prev: np.ndarray | None = None) -> CollisionRows:
-        """Rows for the pairs within `d_activation` now, or within `horizon_s` at their approach speed under
-        `v_prev` (a fast limb gets its damper before it is too late to brake)."""
+    def rows(self, state: KinematicState, d_prev: np.ndarray | None = None) -> CollisionRows:
+        """Rows for the pairs within `d_activation` now, or within `horizon_s` at the approach speed seen since
+        the previous step's distances `d_prev` (a fast limb gets its damper before it is too late to brake).
+
+        `CollisionRows.d_all` holds this step's distances of every listed pair, to pass back as `d_prev`.
+        """
         caps = self.capsules
         nv = state.robot.nv
         if len(caps.pairs) == 0:
-            return CollisionRows(np.zeros((0, nv)), np.zeros(0), np.zeros(0), self._empty_names, float("inf"), "")
-        a, b = caps.world_segments(state.data)
-        dist = caps.distances(a, b)
-        k_min = int(np.argmin(dist.d))
-        d_pred = dist.d
-        if v_prev is not None:
-            twist = state.joint_twists(caps.joint_ids, v_prev)
-            i, j = caps.pairs[:, 0], caps.pairs[:, 1]
-            vel_i = twist[i, :3] + cross(twist[i, 3:], dist.p_i)
-            vel_j = twist[j, :3] + cross(twist[j, 3:], dist.p_j)
-            approach = np.einsum("ij,ij->i", dist.n, vel_i - vel_j)
-            d_pred = dist.d - np.maximum(approach, 0.0) * self.horizon_s
+            return CollisionRows(np.zeros((0, nv)), np.zeros(0), np.zeros(0), self._empty_names, float("inf"), "",
+                                 np.zeros(0))
+        d_all = caps.compute_distances(state.data)
+        k_min = int(np.argmin(d_all))
+        d_pred = d_all
+        if d_prev is not None:
+            approach = (d_prev - d_all) / self.dt
+            d_pred = d_all - np.maximum(approach, 0.0) * self.horizon_s
         active = np.flatnonzero(d_pred < self.d_activation)
         if len(active) == 0:
             return CollisionRows(np.zeros((0, nv)), np.zeros(0), np.zeros(0), self._empty_names,
-                                 float(dist.d[k_min]), caps.pair_names[k_min])
+                                 float(d_all[k_min]), caps.pair_names[k_min], d_all)
         pairs = caps.pairs[active]
-        w = caps.coal_distances(pairs)
-        G, h, h_max = self._rows(state, pairs, w.d, w.p_i, w.p_j, w.n)
+        p1, p2, n = caps.witness(active)
+        G, h, h_max = self._rows(state, pairs, d_all[active], p1, p2, n)
         return CollisionRows(
             G=G,
             h=h,
             h_max=h_max,
             names=[caps.pair_names[k] for k in active],
-            min_distance=float(dist.d[k_min]),
+            min_distance=float(d_all[k_min]),
             min_pair=caps.pair_names[k_min],
+            d_all=d_all,
         )
