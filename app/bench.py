@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from app.config.scenario import load_scenario
-from app.control.qp import available_backends
+from app.control.qp import benchmark_backends
 from app.runner.run import ScenarioRunner
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -45,7 +45,7 @@ def _measure(path: Path, steps: int, overrides: list[str]) -> dict:
 def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | None = None, log=None) -> dict:
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     steps = max(steps, 1000)
-    backends = backends or available_backends()
+    backends = backends or benchmark_backends()
     orientation = SCENARIOS / f"{robot}_yaw_90.toml"
     vs = SCENARIOS / f"{robot}_vs_pan25_tilt10.toml"
     per_backend: dict[str, dict] = {}

@@ -57,6 +57,7 @@ class HierarchicalController:
         self.hierarchy = StrictHierarchy(nv, make_backend(settings.solver), eps1=settings.eps_primary)
         self.v_prev = np.zeros(nv)
         self._d_prev: np.ndarray | None = None  # capsule pair distances at the previous step
+        self._last = None  # the last step's solution and bounds, for `active_constraints`
 
     # --- commands -------------------------------------------------------------------------------------------
     def reset(self, q: np.ndarray, features: FeatureMeasurement | None = None) -> None:
@@ -128,6 +129,7 @@ class HierarchicalController:
             v = res.v
             status = "hold" if hold else ("relaxed" if res.relaxed else "ok")
         self.v_prev = v.copy()
+        self._last = (v, res, coll, lb_acc, ub_acc)
         error = task1.error
         if hold and self.mode == "visual_servoing" and features is not None and self.visual.s_d is not None:
             error = float(np.linalg.norm(features.s - self.visual.s_d))
@@ -138,7 +140,6 @@ class HierarchicalController:
             momentum_residual=float(np.linalg.norm(A @ v)),
             min_distance=coll.min_distance,
             relaxed=tuple(res.relaxed),
-            active=self._active(v, res, coll, lb_acc, ub_acc) if not res.failed else (),
             features_visible=not hold,
             level2_failed=not res.level2_ok and not res.failed,
             timing={"kinematics": t1 - t0, "collision": t2 - t1, "tasks": t3 - t2, "qp": t4 - t3},
@@ -154,8 +155,12 @@ class HierarchicalController:
         v[:6] = -np.linalg.solve(Ag[:, :6], Ag[:, 6:] @ v[6:])
         return v
 
-    def _active(self, v, res, coll, lb_acc, ub_acc) -> tuple[str, ...]:
-        """Names of the constraints binding at the solution, for the QP status display."""
+    def active_constraints(self) -> tuple[str, ...]:
+        """Names of the constraints binding at the last step's solution (for a QP status display; computed on
+        demand, off the control step's path)."""
+        if self._last is None or self._last[1].failed:
+            return ()
+        v, res, coll, lb_acc, ub_acc = self._last
         names = []
         joints = self.robot.joint_names
         lim = self.robot.limits

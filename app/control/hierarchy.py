@@ -140,6 +140,12 @@ class StrictHierarchy:
         # Attempt 1: all hard. Attempt 2: damper rates relaxed. Attempt 3: acceleration bounds too.
         lb, ub = self._box(red, relaxed)
         d_used = red.d
+        if task2 is not None and task1.exact_first and not relaxed:
+            x = self._exact_first(task1, task2, eps2, red, lb, ub)
+            if x is not None:
+                N, v0 = self._N, self._v0
+                return HierarchyResult(N @ x + v0, relaxed, lb=np.concatenate([c.lb[:6], lb]),
+                                       ub=np.concatenate([c.ub[:6], ub]), h=red.d + c.G @ v0)
         x1 = self._solve(P1, q1, None, None, np.vstack([red.F, red.D]), np.concatenate([red.f, red.d]), lb, ub)
         if x1 is None and len(red.d):
             relaxed.append("self_collision_rate")
@@ -181,6 +187,14 @@ class StrictHierarchy:
             A, b = np.zeros((0, n)), np.zeros(0)
         sol = self.backend.solve(QP(P, q, A, b, G, h, lb, ub))
         return sol.x if sol.ok else None
+
+    def _exact_first(self, task1: TaskRows, task2: TaskRows, eps2: float, red: _Reduced, lb, ub):
+        """When the primary task can be met exactly under the hard constraints, the strict hierarchy is one QP:
+        level 2 with `J1 v = t1` as an equality. Infeasible -> None, and the two levels are solved in turn."""
+        J1N = task1.J @ self._N
+        P2, q2 = self._reduce_task(task2, eps2)
+        return self._solve(P2, q2, J1N, task1.target - task1.J @ self._v0, np.vstack([red.F, red.D]),
+                           np.concatenate([red.f, red.d]), lb, ub)
 
     @staticmethod
     def _box(red: _Reduced, relaxed: list[str]):

@@ -264,11 +264,9 @@ class PlacoBaselineController:
             v = dq[self.v_index]
             v /= dt
 
-        pin.updateFramePlacements(m, d)
         min_distance = float("inf")
         if len(self.capsules.pairs):
-            a, b = self.capsules.world_segments(d)
-            min_distance = float(np.min(self.capsules.distances(a, b).d))
+            min_distance = float(np.min(self.capsules.compute_distances(d)))
         t4 = clock()
         # "qp" is PlaCo's whole solve (its task and collision rows are built inside); "collision" is the
         # min-distance metric over the listed pairs.

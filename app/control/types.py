@@ -42,7 +42,6 @@ class StepResult:
     momentum_residual: float = 0.0  # |Ag(q) v|
     min_distance: float = float("inf")  # over the listed capsule pairs, m
     relaxed: tuple[str, ...] = ()  # constraints relaxed this step, in the order they were relaxed
-    active: tuple[str, ...] = ()  # constraints active (binding) at the solution
     features_visible: bool = True
     level2_failed: bool = False  # level 2 could not be solved; the level-1 solution was used
     timing: dict[str, float] = field(default_factory=dict)  # seconds per part of the step

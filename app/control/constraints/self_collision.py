@@ -63,9 +63,9 @@ class SelfCollisionConstraint:
     def _rows(self, state: KinematicState, pairs: np.ndarray, d, p1, p2, n):
         """Damper rows `G v <= h` for the given pairs and witness points."""
         caps = self.capsules
-        J1 = state.point_jacobian_along(caps.joint_ids[pairs[:, 0]], p1, n)
-        J2 = state.point_jacobian_along(caps.joint_ids[pairs[:, 1]], p2, n)
-        G = J1 - J2
+        k = len(pairs)
+        J = state.point_jacobian_along(caps.joint_ids[pairs.T.ravel()], np.vstack([p1, p2]), np.vstack([n, n]))
+        G = J[:k] - J[k:]
         decel = self.brake_fraction * (np.abs(G[:, 6:]) @ self.a_max) + 1e-9
         margin = d - self.d_s
         bound = np.minimum(self.xi * margin / self.dt, braking_speed(margin, decel, self.dt))

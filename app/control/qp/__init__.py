@@ -54,3 +54,10 @@ def available_backends() -> list[str]:
 
     names = ["daqp"] if "daqp" in qpsolvers.available_solvers else []
     return names + [s for s in qpsolvers.available_solvers if s in ("piqp", "quadprog", "proxqp", "osqp", "clarabel")]
+
+
+def benchmark_backends() -> list[str]:
+    """What `orbit-teleop bench` times by default: every back-end, and daqp through qpsolvers too (to show what
+    the direct call saves)."""
+    names = available_backends()
+    return names + (["daqp-qpsolvers"] if "daqp" in names else [])

@@ -13,3 +13,4 @@ class TaskRows:
     target: np.ndarray
     error: float  # scalar error of the task, for reporting
     optimality: np.ndarray | None = None
+    exact_first: bool = False  # full row rank: try meeting it exactly in one QP before the two levels

@@ -26,4 +26,5 @@ class BaseOrientationTask:
 
     def rows(self, state: KinematicState) -> TaskRows:
         e = self.error_vector(state.R_base)
-        return TaskRows(J=self._J, target=self.k_orientation * e, error=float(np.linalg.norm(e)), optimality=self._J)
+        return TaskRows(J=self._J, target=self.k_orientation * e, error=float(np.linalg.norm(e)), optimality=self._J,
+                        exact_first=True)
