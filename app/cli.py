@@ -54,12 +54,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_capsules(args: argparse.Namespace) -> int:
-    from app.tools.capsule_fit import main as capsules_main
-
-    return capsules_main(args.rest)
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="orbit-teleop", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -79,14 +73,17 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--backends", nargs="*", default=None, help="QP back-ends to time (default: all installed)")
     bench.set_defaults(func=_cmd_bench)
 
-    caps = sub.add_parser("capsules", help="fit capsules to a robot's meshes and propose collision pairs",
-                          add_help=False)
-    caps.add_argument("rest", nargs=argparse.REMAINDER)
-    caps.set_defaults(func=_cmd_capsules)
+    sub.add_parser("capsules", help="fit capsules to a robot's meshes and propose collision pairs "
+                   "(orbit-teleop capsules --help)")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["capsules"]:  # the capsule tool has its own parser (and --help)
+        from app.tools.capsule_fit import main as capsules_main
+
+        return capsules_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

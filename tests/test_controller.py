@@ -154,3 +154,20 @@ def test_backends_agree_on_a_step(g1, g1_capsules, solver):
         ctrl.set_orientation_target(ctrl.state.R_base @ pin.rpy.rpyToMatrix(0.3, 0.2, 0.8))
         results.append(ctrl.step(q).v)
     np.testing.assert_allclose(results[0], results[1], atol=1e-4)
+
+
+def test_active_constraints_name_what_binds(g1, g1_capsules):
+    """A joint pushed against its upper limit shows as `position:<joint>` once the step is taken."""
+    ctrl = make(g1, g1_capsules)
+    q = g1.q_d.copy()
+    i = g1.joint_index("waist_yaw_joint")
+    q[7 + i] = g1.limits.q_upper[i]
+    ctrl.reset(q)
+    assert ctrl.active_constraints() == ()
+    ctrl.set_orientation_target(ctrl.state.R_base @ pin.rpy.rpyToMatrix(0.0, 0.0, -1.0))
+    names = set()
+    for _ in range(30):
+        ctrl.step(q)
+        names.update(ctrl.active_constraints())
+    assert "position:waist_yaw_joint" in names
+    assert all(n.split(":")[0] in ("position", "velocity", "acceleration", "collision") for n in names)
