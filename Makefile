@@ -23,5 +23,10 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/orbit-teleop bench
 
+# Refit the capsule model of a robot: make capsules ROBOT=g1 (review the diff, then commit it).
+ROBOT ?= g1
+capsules: $(STAMP)
+	$(BIN)/orbit-teleop capsules $(ROBOT)
+
 clean:
 	rm -rf $(VENV) runs .pytest_cache
