@@ -1,8 +1,10 @@
 """Joint position, velocity and acceleration limits, as bounds on `v`.
 
 On each joint i (the base gets velocity bounds only):
-- position, braking form: `-u_brake(q_i - q_min) <= v_i <= u_brake(q_max - q_i)`, with `u_brake` the speed that
-  can still stop at `a_max` before the limit (see `braking_speed`);
+- position, braking form: `-u(q_i - q_min) <= v_i <= u(q_max - q_i)`, `u(m) = min(u_brake(m), xi m / dt)`, with
+  `u_brake` the speed that can still stop at `a_max` before the limit (see `braking_speed`) and the damper
+  `xi m / dt` (xi < 1) that approaches a limit geometrically instead of reaching it in one step: a joint pressed
+  against its limit by one level and pulled off it by another then settles instead of bouncing every step;
 - velocity: `|v_i| <= v_max`;
 - acceleration: `|v_i - v_prev,i| <= a_max dt`.
 The acceleration bounds are kept separate: they are the first constraint the hierarchy relaxes.
@@ -20,9 +22,10 @@ from app.model.robot_model import JointLimits
 class JointLimitConstraint:
     name = "joint_limits"
 
-    def __init__(self, limits: JointLimits, nv: int, dt: float):
+    def __init__(self, limits: JointLimits, nv: int, dt: float, xi: float = 0.5):
         self.limits = limits
         self.dt = dt
+        self.xi = xi
         self.lb = np.empty(nv)
         self.ub = np.empty(nv)
         self.lb[:6] = -limits.base_v_max
@@ -34,8 +37,9 @@ class JointLimitConstraint:
         """(lb, ub) from position and velocity limits, and (lb_acc, ub_acc) from the acceleration limits."""
         lim, dt = self.limits, self.dt
         q = state.q[7:]
-        up = braking_speed(lim.q_upper - q, lim.a_max, dt)
-        down = braking_speed(q - lim.q_lower, lim.a_max, dt)
+        to_upper, to_lower = lim.q_upper - q, q - lim.q_lower
+        up = np.minimum(braking_speed(to_upper, lim.a_max, dt), self.xi * np.maximum(to_upper, 0.0) / dt)
+        down = np.minimum(braking_speed(to_lower, lim.a_max, dt), self.xi * np.maximum(to_lower, 0.0) / dt)
         self.ub[6:] = np.minimum(lim.v_max, up)
         self.lb[6:] = -np.minimum(lim.v_max, down)
         step = lim.a_max * dt
