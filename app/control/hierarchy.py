@@ -26,11 +26,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import lapack
 
 from app.control.qp import QP, QPBackend
 from app.control.tasks import TaskRows
 
 RELAXATION_ORDER = ("self_collision_rate", "acceleration_limits")
+
+
+def solve_small(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """`A^-1 B` for a small square A through LAPACK's gesv (a third of np.linalg.solve's call overhead)."""
+    _, _, X, info = lapack.dgesv(A, B)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular matrix (gesv info {info})")
+    return X
 
 
 @dataclass
@@ -71,6 +80,8 @@ class _Reduced:
     D: np.ndarray
     d: np.ndarray
     d_max: np.ndarray
+    G: np.ndarray  # [F; D], the inequality rows of every attempt
+    h: np.ndarray  # [f; d]
 
 
 class StrictHierarchy:
@@ -94,27 +105,35 @@ class StrictHierarchy:
         self._eye = np.eye(nv - 6)
 
     def _eliminate_base(self, c: HardConstraints) -> _Reduced:
-        X = np.linalg.solve(c.A[:, :6], np.column_stack([c.A[:, 6:], c.b]))
+        X = solve_small(c.A[:, :6], np.column_stack([c.A[:, 6:], c.b]))
         self._N[:6] = -X[:, :-1]
         self._v0[:6] = X[:, -1]
         N, v0 = self._N, self._v0
         self._NtN = N[:6].T @ N[:6] + self._eye
         Nb = N[:6]
+        F = np.vstack([Nb, -Nb])
+        f = np.concatenate([c.ub[:6] - v0[:6], v0[:6] - c.lb[:6]])
+        D = c.G @ N
+        d = c.h - c.G @ v0
         return _Reduced(
             lb=c.lb[6:],
             ub=c.ub[6:],
-            F=np.vstack([Nb, -Nb]),
-            f=np.concatenate([c.ub[:6] - v0[:6], v0[:6] - c.lb[:6]]),
+            F=F,
+            f=f,
             la=c.lb_acc[6:],
             ua=c.ub_acc[6:],
-            D=c.G @ N,
-            d=c.h - c.G @ v0,
+            D=D,
+            d=d,
             d_max=c.h_max - c.G @ v0,
+            G=np.vstack([F, D]),
+            h=np.concatenate([f, d]),
         )
 
     def _reduce_task(self, task: TaskRows, eps: float):
         """`||J v - t||^2 + eps ||v||^2` in terms of v_j: Hessian and gradient."""
         N, v0 = self._N, self._v0
+        if task.joint_selector:  # J = [0 I]: J N = I and J v0 = 0
+            return self._eye + eps * self._NtN, -task.target + eps * (N[:6].T @ v0[:6])
         JN = task.J @ N
         r = task.target - task.J @ v0
         P = JN.T @ JN + eps * self._NtN
@@ -146,7 +165,7 @@ class StrictHierarchy:
                 N, v0 = self._N, self._v0
                 return HierarchyResult(N @ x + v0, relaxed, lb=np.concatenate([c.lb[:6], lb]),
                                        ub=np.concatenate([c.ub[:6], ub]), h=red.d + c.G @ v0)
-        x1 = self._solve(P1, q1, None, None, np.vstack([red.F, red.D]), np.concatenate([red.f, red.d]), lb, ub)
+        x1 = self._solve(P1, q1, None, None, red.G, red.h, lb, ub)
         if x1 is None and len(red.d):
             relaxed.append("self_collision_rate")
             x1, _, _, d_used = self._solve_slack(P1, q1, red, lb, ub, soften_acc=False)
@@ -172,9 +191,8 @@ class StrictHierarchy:
         optimality = task1.optimality if task1.optimality is not None else task1.J
         ON = optimality @ N
         P2, q2 = self._reduce_task(task2, eps2)
-        G2 = np.vstack([red.F, red.D])
-        h2 = np.concatenate([red.f, d_used])
-        x2 = self._solve(P2, q2, ON, ON @ x1, G2, h2, np.minimum(lb, x1), np.maximum(ub, x1))
+        h2 = red.h if d_used is red.d else np.concatenate([red.f, d_used])
+        x2 = self._solve(P2, q2, ON, ON @ x1, red.G, h2, np.minimum(lb, x1), np.maximum(ub, x1))
         if x2 is None:
             result.level2_ok = False
         else:
@@ -193,8 +211,7 @@ class StrictHierarchy:
         level 2 with `J1 v = t1` as an equality. Infeasible -> None, and the two levels are solved in turn."""
         J1N = task1.J @ self._N
         P2, q2 = self._reduce_task(task2, eps2)
-        return self._solve(P2, q2, J1N, task1.target - task1.J @ self._v0, np.vstack([red.F, red.D]),
-                           np.concatenate([red.f, red.d]), lb, ub)
+        return self._solve(P2, q2, J1N, task1.target - task1.J @ self._v0, red.G, red.h, lb, ub)
 
     @staticmethod
     def _box(red: _Reduced, relaxed: list[str]):

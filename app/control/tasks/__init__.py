@@ -13,4 +13,5 @@ class TaskRows:
     target: np.ndarray
     error: float  # scalar error of the task, for reporting
     optimality: np.ndarray | None = None
+    joint_selector: bool = False  # J = [0 I] (all joints, no base): the hierarchy can skip J N products
     exact_first: bool = False  # full row rank: try meeting it exactly in one QP before the two levels

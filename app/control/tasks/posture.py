@@ -22,7 +22,7 @@ class PostureTask:
 
     def rows(self, state: KinematicState) -> TaskRows:
         e = self.q_d[7:] - state.q[7:]
-        return TaskRows(J=self._J, target=self.k_posture * e, error=float(np.linalg.norm(e)))
+        return TaskRows(J=self._J, target=self.k_posture * e, error=float(np.linalg.norm(e)), joint_selector=True)
 
 
 class HoldTask:
@@ -35,4 +35,4 @@ class HoldTask:
         self._zero = np.zeros(nv - 6)
 
     def rows(self, state: KinematicState) -> TaskRows:
-        return TaskRows(J=self._J, target=self._zero, error=0.0)
+        return TaskRows(J=self._J, target=self._zero, error=0.0, joint_selector=True)
