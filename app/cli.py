@@ -30,7 +30,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(file=sys.stderr)
 
     result = runner.run(progress)
-    write_outputs(result, Path(args.out))
+    try:
+        write_outputs(result, Path(args.out))
+    except OSError as e:
+        raise ConfigError("--out", f"cannot write {args.out}: {e.strerror or e}") from None
     s = result.summary
     if "final_orientation_error_deg" in s:
         err = f"orientation error {s['final_orientation_error_deg']:.3f} deg"

@@ -39,9 +39,13 @@ def write(tmp_path, text, name="s.toml"):
         (BASE + "lamda = 2\n", "target.lamda"),
         (BASE.replace("duration_s = 1.0", "duration_s = 1.0\nlamda = 2"), "lamda"),
         (BASE.replace("duration_s = 1.0", "duration_s = 1.0\nd_s = 0.2\nd_activation = 0.1"), "d_activation"),
-        (BASE.replace("duration_s = 1.0", 'duration_s = 1.0\nsolver = "nope"'), "solver"),
         (BASE.replace('mode = "base_orientation"', 'mode = "visual_servoing"'), "target.desired_camera_rpy_deg"),
         (BASE.replace('[target]', '[[changes]]\nat_s = 5.0\nbase_rpy_deg = [0, 0, 1]\n[target]'), "changes[0].at_s"),
+        (BASE.replace('[target]', '[[changes]]\nat_s = 1.0\nbase_rpy_deg = [0, 0, 1]\n[target]'), "changes[0].at_s"),
+        (BASE.replace('[target]', '[[changes]]\nat_s = 0.5\nbase_rpy_deg = [0, 0, 1]\n[[changes]]\nat_s = 0.501\n'
+                      'base_rpy_deg = [0, 0, 2]\n[target]'), "changes[1].at_s"),
+        (BASE.replace("duration_s = 1.0", "duration_s = 0.001"), "duration_s"),
+        (BASE.replace("duration_s = 1.0", "duration_s = 1.0\nmu = 1e300"), "mu"),
     ],
 )
 def test_bad_scenario_names_the_key(tmp_path, text, key):
@@ -49,6 +53,24 @@ def test_bad_scenario_names_the_key(tmp_path, text, key):
         load_scenario(write(tmp_path, text))
     assert info.value.key == key
     assert key in str(info.value)
+
+
+def test_unknown_solver_is_refused_before_running(tmp_path, g1):
+    sc = load_scenario(write(tmp_path, BASE.replace("duration_s = 1.0", 'duration_s = 1.0\nsolver = "nope"')))
+    with pytest.raises(ConfigError, match=r"unknown QP back-end 'nope' \(installed: daqp") as info:
+        ScenarioRunner(sc, robot=g1)
+    assert info.value.key == "solver"
+
+
+def test_a_bad_override_names_set_not_the_file(tmp_path):
+    path = write(tmp_path, BASE)
+    with pytest.raises(ConfigError) as info:
+        load_scenario(path, ["duration_s=abc"])
+    assert str(info.value) == "--set: duration_s: expected a number, got 'abc'"
+    with pytest.raises(ConfigError, match="expected key=value"):
+        load_scenario(path, ["=5"])
+    with pytest.raises(ConfigError, match=r"--set: target\.base_rpy_deg\[1\]: must be finite"):
+        load_scenario(path, ["target.base_rpy_deg=[0, nan, 0]"])
 
 
 def test_malformed_toml_names_the_file(tmp_path):
@@ -87,3 +109,8 @@ def test_cli_exits_2_and_writes_nothing(tmp_path):
                            str(out), "--set", 'robot="atlas"'], capture_output=True, text=True)
     assert proc.returncode == 2 and "unknown robot 'atlas'" in proc.stderr
     assert not out.exists()
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "run", str(SCENARIOS / "g1_yaw_90.toml"), "--out",
+                           str(blocker / "out"), "--set", "duration_s=0.02", "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "cannot write" in proc.stderr and "Traceback" not in proc.stderr

@@ -8,10 +8,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from app.config.controller import ControllerSettings
 from app.control.controller import HierarchicalController
 from app.control.hierarchy import HardConstraints
 from app.control.kinematics import KinematicState
-from app.control.types import ControllerSettings
 from app.model.camera import project_points
 from app.sim.kinematic import KinematicSimulation
 from app.sim.world import board_corners
@@ -81,8 +81,9 @@ def test_level_two_never_worsens_level_one(g1, g1_capsules):
         q = perturbed_q(g1, rng, 0.3)
         state.update(q)
         f = project_points(state.oMc, board, g1.camera)
-        for mode in ("base_orientation", "visual_servoing"):
+        for mode, exact_first in (("base_orientation", True), ("base_orientation", False), ("visual_servoing", True)):
             ctrl = make(g1, g1_capsules, mode)
+            ctrl.hierarchy.exact_first = exact_first
             ctrl.reset(q, f)
             if mode == "base_orientation":
                 ctrl.set_orientation_target(state.R_base @ pin.rpy.rpyToMatrix(0.2, -0.3, 0.5))
@@ -98,6 +99,8 @@ def test_level_two_never_worsens_level_one(g1, g1_capsules):
             r_alone = np.linalg.norm(rows.J @ alone.v - rows.target)
             r_full = np.linalg.norm(rows.J @ full - rows.target)
             assert r_full <= r_alone + 1e-7
+            if not exact_first or mode == "visual_servoing":
+                assert r_full > 1e-6  # the two-level path: damped level 1 leaves a residual, level 2 keeps it
 
 
 def test_visual_servoing_holds_still_when_features_are_lost(g1, g1_capsules):
@@ -143,7 +146,7 @@ def test_momentum_is_conserved_by_the_integrated_step(g1):
     assert np.linalg.norm(sim.com(q) - com0) < 1e-6
 
 
-@pytest.mark.parametrize("solver", ["daqp", "piqp", "quadprog"])
+@pytest.mark.parametrize("solver", ["piqp", "quadprog", "daqp-qpsolvers"])
 def test_backends_agree_on_a_step(g1, g1_capsules, solver):
     rng = np.random.default_rng(11)
     q = perturbed_q(g1, rng, 0.4)
@@ -171,3 +174,67 @@ def test_active_constraints_name_what_binds(g1, g1_capsules):
         names.update(ctrl.active_constraints())
     assert "position:waist_yaw_joint" in names
     assert all(n.split(":")[0] in ("position", "velocity", "acceleration", "collision") for n in names)
+
+
+def test_bad_commands_are_refused_and_the_last_valid_target_kept(g1, g1_capsules):
+    from app.config.errors import ConfigError
+
+    ctrl = make(g1, g1_capsules)
+    ctrl.reset(g1.q_d)
+    R_good = ctrl.state.R_base @ pin.rpy.rpyToMatrix(0.0, 0.0, 0.3)
+    ctrl.set_orientation_target(R_good)
+    for bad in (np.full((3, 3), np.nan), 2.0 * np.eye(3), np.diag([1.0, 1.0, -1.0]), np.eye(2)):
+        with pytest.raises(ConfigError, match="rotation matrix"):
+            ctrl.set_orientation_target(bad)
+    np.testing.assert_array_equal(ctrl.orientation.R_des, R_good)
+    with pytest.raises(ConfigError, match="lambda"):
+        ctrl.set_gains(lambda_=float("nan"))
+    with pytest.raises(ConfigError, match="k_posture"):
+        ctrl.set_gains(lambda_=2.0, k_posture=-1.0)
+    assert ctrl.visual.lambda_ == ctrl.settings.lambda_  # nothing applied from a refused call
+    with pytest.raises(ConfigError, match="d_s"):
+        ctrl.set_gains(d_s=ctrl.settings.d_activation)
+    q_bad = g1.q_d.copy()
+    q_bad[10] = np.inf
+    with pytest.raises(ConfigError, match="finite"):
+        ctrl.step(q_bad)
+    with pytest.raises(ConfigError, match="mode"):
+        ctrl.set_mode("dance", g1.q_d)
+    res = ctrl.step(g1.q_d)
+    assert res.status == "ok" and np.all(np.isfinite(res.v))
+
+
+def test_gains_and_mode_take_effect_live(g1, g1_capsules):
+    ctrl = make(g1, g1_capsules)
+    ctrl.reset(g1.q_d)
+    ctrl.set_orientation_target(ctrl.state.R_base @ pin.rpy.rpyToMatrix(0.0, 0.0, 0.5))
+    slow = ctrl.step(g1.q_d).v.copy()
+    ctrl.reset(g1.q_d)
+    ctrl.set_orientation_target(ctrl.state.R_base @ pin.rpy.rpyToMatrix(0.0, 0.0, 0.5))
+    ctrl.set_gains(k_orientation=3.0)
+    fast = ctrl.step(g1.q_d).v
+    assert abs(fast[5]) > abs(slow[5]) > 0.0  # base yaw rate grows with the gain
+    state = KinematicState(g1)
+    state.update(g1.q_d)
+    f = project_points(state.oMc, board_corners(state.oMc, 1.5, 0.3), g1.camera)
+    ctrl.set_mode("visual_servoing", g1.q_d, f)
+    ctrl.v_prev[:] = 0.0
+    res = ctrl.step(g1.q_d, f)
+    assert ctrl.mode == "visual_servoing" and np.abs(res.v).max() < 1e-9  # target seeded: at rest
+
+
+def test_kinematic_step_matches_a_finely_substepped_integration(g1):
+    """The midpoint step against 50 sub-steps of the same joint path: the base ends where physics puts it."""
+    sim = KinematicSimulation(g1)
+    fine = KinematicSimulation(g1)
+    q = q_fine = g1.q_d.copy()
+    v = np.zeros(g1.nv)
+    for k in range(100):
+        v[6:] = 1.5 * np.sin(0.05 * k + np.arange(g1.n))  # a smooth joint motion at up to 1.5 rad/s
+        q, _ = sim.step(q, v, 0.01)
+        for _ in range(50):
+            q_fine, _ = fine.step(q_fine, v, 0.01 / 50)
+    np.testing.assert_allclose(q[7:], q_fine[7:], atol=1e-12)
+    R, R_fine = pin.Quaternion(q[3:7]).matrix(), pin.Quaternion(q_fine[3:7]).matrix()
+    assert np.degrees(np.linalg.norm(pin.log3(R.T @ R_fine))) < 1e-3  # Euler on the base: 0.075 deg
+    assert np.linalg.norm(sim.com(q) - fine.com(q_fine)) < 1e-6

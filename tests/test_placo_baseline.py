@@ -8,9 +8,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from app.config.controller import ControllerSettings
 from app.config.robot import CapsuleSpec
 from app.control.placo_baseline import PlacoBaselineController
-from app.control.types import ControllerSettings
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
 from app.sim.kinematic import KinematicSimulation

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 
 from app.config.errors import ConfigError
 from app.config.fields import Table, check_float, read_toml
@@ -149,7 +150,7 @@ def load_robot_config(name_or_dir: str | Path, models_dir: Path = ROBOT_MODELS_D
     camera = CameraConfig(
         parent_frame=c.str("parent_frame"),
         translation=c.vector("translation_m", 3, [0.0, 0.0, 0.0]),
-        rotation=_rpy_matrix(c.vector("rpy_deg", 3, [0.0, 0.0, 0.0])),
+        rotation=pin.rpy.rpyToMatrix(*np.radians(c.vector("rpy_deg", 3, [0.0, 0.0, 0.0]))),
         width_px=c.int("width_px", 320, minimum=16),
         height_px=c.int("height_px", 240, minimum=16),
         vertical_fov=math.radians(c.float("vertical_fov_deg", 58.0, minimum=1.0, maximum=170.0)),
@@ -194,16 +195,6 @@ def load_robot_config(name_or_dir: str | Path, models_dir: Path = ROBOT_MODELS_D
         pairs=pairs,
         adjacent_pairs=adjacent,
     )
-
-
-def _rpy_matrix(rpy_deg: np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), as Pinocchio's rpyToMatrix."""
-    r, p, y = np.radians(rpy_deg)
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
 
 
 def _load_capsules(path: Path):

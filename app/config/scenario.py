@@ -10,16 +10,15 @@ from __future__ import annotations
 
 import copy
 import sys
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from app.config.controller import CONTROLLERS, MODES, ControllerSettings
 from app.config.errors import ConfigError
 from app.config.fields import Table, check_vector, read_toml
-from app.control.qp import available_backends
-from app.control.types import CONTROLLERS, MODES, ControllerSettings
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -74,11 +73,6 @@ class Scenario:
         return round(self.duration_s / self.settings.dt)
 
 
-def solver_choices() -> tuple[str, ...]:
-    names = available_backends()
-    return tuple(names + [f"{n}-qpsolvers" for n in names if n == "daqp"])
-
-
 def parse_override(text: str) -> tuple[str, Any]:
     """`key=value` from the command line; the value is read as TOML (`[0, 0, 45]`, `1e-3`, `"piqp"`) or else
     taken as a bare string."""
@@ -86,6 +80,8 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise ConfigError(text, "expected key=value")
     key, value = text.split("=", 1)
     key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise ConfigError("--set", f"{text!r}: expected key=value with a key such as duration_s or target.base_rpy_deg")
     try:
         parsed = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
@@ -108,9 +104,18 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
 
 
 def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    """Read, override (`--set key=value`) and validate a scenario; an error in an overridden value names
+    `--set`, not the file."""
     path = Path(path)
-    data = apply_overrides(read_toml(path), overrides or [])
-    return parse_scenario(data, source=str(path), default_name=path.stem)
+    overrides = overrides or []
+    data = apply_overrides(read_toml(path), overrides)
+    try:
+        return parse_scenario(data, source=str(path), default_name=path.stem)
+    except ConfigError as e:
+        overridden = {parse_override(o)[0] for o in overrides}
+        if any(e.key == k or e.key.startswith(f"{k}.") or e.key.startswith(f"{k}[") for k in overridden):
+            raise ConfigError(e.key, e.reason, "--set") from None
+        raise
 
 
 def parse_scenario(data: dict[str, Any], source: str | None = None, default_name: str = "scenario") -> Scenario:
@@ -123,6 +128,8 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
     sim = t.str("sim", "kinematic", choices=SIMULATIONS)
     duration_s = t.float("duration_s", positive=True, maximum=3600.0)
     dt = t.float("dt", 0.01, positive=True, maximum=0.1)
+    if round(duration_s / dt) < 1:
+        raise t.error("duration_s", f"must be at least one control step (dt = {dt} s), got {duration_s}")
     defaults = ControllerSettings()
     settings = ControllerSettings(
         dt=dt,
@@ -130,33 +137,38 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
         k_posture=t.float("k_posture", defaults.k_posture, minimum=0.0, maximum=100.0),
         k_orientation=t.float("k_orientation", defaults.k_orientation, positive=True, maximum=100.0),
         eps=t.float("eps", defaults.eps, positive=True, maximum=1.0),
-        mu=t.float("mu", defaults.mu, minimum=0.0),
+        mu=t.float("mu", defaults.mu, minimum=0.0, maximum=10.0),
         eps_primary=t.float("eps_primary", defaults.eps_primary, positive=True, maximum=1.0),
         d_s=t.float("d_s", defaults.d_s, minimum=0.0, maximum=0.5),
         d_activation=t.float("d_activation", defaults.d_activation, positive=True, maximum=1.0),
         xi=t.float("xi", defaults.xi, positive=True, maximum=1.0),
         brake_fraction=t.float("brake_fraction", defaults.brake_fraction, positive=True, maximum=1.0),
-        solver=t.str("solver", defaults.solver, choices=solver_choices()),
+        solver=t.str("solver", defaults.solver),  # checked against the installed back-ends when the controller is built
     )
     if settings.d_activation <= settings.d_s:
         raise t.error("d_activation", f"must be larger than d_s = {settings.d_s}")
     if controller == "placo" and mode != "base_orientation":
         raise t.error("controller", "the PlaCo baseline supports mode = \"base_orientation\" only")
-    margin = t.float("image_margin_px", 10.0, minimum=0.0)
+    margin = t.float("image_margin_px", Scenario.image_margin_px, minimum=0.0)
 
     bt = t.table("board", {})
     board = Board(
-        distance_m=bt.float("distance_m", 1.0, minimum=0.2, maximum=20.0),
-        size_m=bt.float("size_m", 0.3, positive=True, maximum=5.0),
+        distance_m=bt.float("distance_m", Board.distance_m, minimum=0.2, maximum=20.0),
+        size_m=bt.float("size_m", Board.size_m, positive=True, maximum=5.0),
     )
     bt.finish()
 
     target = _parse_target(t.table("target"), mode)
     changes = []
-    for ct in t.tables("changes"):
+    steps_taken: dict[int, int] = {}
+    for i, ct in enumerate(t.tables("changes")):
         at_s = ct.float("at_s", minimum=0.0)
-        if at_s > duration_s:
-            raise ct.error("at_s", f"is after the end of the scenario ({duration_s} s)")
+        if at_s >= duration_s:
+            raise ct.error("at_s", f"must be before the end of the scenario ({duration_s} s)")
+        step = round(at_s / dt)
+        if step in steps_taken:
+            raise ct.error("at_s", f"falls on the same control step as changes[{steps_taken[step]}]")
+        steps_taken[step] = i
         changes.append(TargetChange(at_s=at_s, target=_parse_target(ct, mode, allow_at=True)))
     t.finish()
     changes.sort(key=lambda c: c.at_s)
@@ -196,8 +208,3 @@ def _parse_target(t: Table, mode: str, allow_at: bool = False) -> Target:
             target = Target(desired_image_points=pts)
     t.finish()
     return target
-
-
-def with_settings(scenario: Scenario, **changes: Any) -> Scenario:
-    return replace(scenario, settings=replace(scenario.settings, **changes))
-

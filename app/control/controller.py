@@ -11,16 +11,19 @@ import time
 
 import numpy as np
 
+from app.config.controller import ControllerSettings, check_mode
+from app.config.errors import ConfigError
+from app.config.fields import check_float
 from app.control.constraints.joint_limits import JointLimitConstraint
 from app.control.constraints.momentum import MomentumConstraint
 from app.control.constraints.self_collision import SelfCollisionConstraint
 from app.control.hierarchy import HardConstraints, StrictHierarchy
-from app.control.kinematics import KinematicState
+from app.control.kinematics import KinematicState, base_velocity_from_momentum
 from app.control.qp import make_backend
 from app.control.tasks.base_orientation import BaseOrientationTask
 from app.control.tasks.posture import HoldTask, PostureTask
 from app.control.tasks.visual_servoing import VisualServoingTask
-from app.control.types import MODES, ControllerSettings, StepResult
+from app.control.types import StepResult
 from app.model.camera import FeatureMeasurement
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
@@ -36,12 +39,10 @@ class HierarchicalController:
         settings: ControllerSettings,
         mode: str = "base_orientation",
     ):
-        if mode not in MODES:
-            raise ValueError(f"unknown mode {mode!r} (known: {', '.join(MODES)})")
         self.robot = robot
         self.capsules = capsules
         self.settings = settings
-        self.mode = mode
+        self.mode = check_mode(mode)
         nv = robot.nv
         self.state = KinematicState(robot)
         self.orientation = BaseOrientationTask(nv, settings.k_orientation)
@@ -59,34 +60,54 @@ class HierarchicalController:
         self._d_prev: np.ndarray | None = None  # capsule pair distances at the previous step
         self._last = None  # the last step's solution and bounds, for `active_constraints`
 
-    # --- commands -------------------------------------------------------------------------------------------
+    # --- commands: each validates its input, so a bad value is refused and the last valid target kept -------
     def reset(self, q: np.ndarray, features: FeatureMeasurement | None = None) -> None:
         """At rest, targets seeded from the current state: nothing moves until a target changes."""
         self.v_prev = np.zeros(self.robot.nv)
         self._d_prev = None
+        self._last = None
         self.seed_targets(q, features)
 
     def seed_targets(self, q: np.ndarray, features: FeatureMeasurement | None = None) -> None:
-        self.state.update(q)
+        self.state.update(self._checked_q(q))
         self.orientation.R_des = self.state.R_base.copy()
         if features is not None:
             self.visual.s_d = features.s.copy()
 
     def set_mode(self, mode: str, q: np.ndarray, features: FeatureMeasurement | None = None) -> None:
-        if mode not in MODES:
-            raise ValueError(f"unknown mode {mode!r} (known: {', '.join(MODES)})")
-        self.mode = mode
+        self.mode = check_mode(mode)
         self.seed_targets(q, features)
 
     def set_orientation_target(self, R_des: np.ndarray) -> None:
-        self.orientation.R_des = np.array(R_des, dtype=float)
+        R = np.asarray(R_des, dtype=float)
+        if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) \
+                or np.linalg.det(R) <= 0.0:
+            raise ConfigError("target", "the orientation target must be a finite 3x3 rotation matrix")
+        self.orientation.R_des = R.copy()
 
     def set_feature_target(self, s_d: np.ndarray, s_dot_d: np.ndarray | None = None) -> None:
-        self.visual.s_d = np.array(s_d, dtype=float).reshape(-1, 2)
+        s_d = np.asarray(s_d, dtype=float)
+        n = len(self.visual.s_d) if self.visual.s_d is not None else len(s_d)
+        if s_d.shape != (n, 2) or not np.all(np.isfinite(s_d)):
+            raise ConfigError("target", f"desired features must be {n} finite image points (x, y)")
+        if s_dot_d is not None:
+            s_dot_d = np.asarray(s_dot_d, dtype=float)
+            if s_dot_d.shape != s_d.shape or not np.all(np.isfinite(s_dot_d)):
+                raise ConfigError("target", f"desired feature velocities must be {n} finite (x, y) pairs")
+        self.visual.s_d = s_d.copy()
         self.visual.s_dot_d = s_dot_d
 
     def set_gains(self, lambda_: float | None = None, k_posture: float | None = None,
                   k_orientation: float | None = None, d_s: float | None = None) -> None:
+        """Live gain changes; all are checked before any is applied."""
+        if lambda_ is not None:
+            lambda_ = check_float("lambda", lambda_, positive=True, maximum=100.0)
+        if k_posture is not None:
+            k_posture = check_float("k_posture", k_posture, minimum=0.0, maximum=100.0)
+        if k_orientation is not None:
+            k_orientation = check_float("k_orientation", k_orientation, positive=True, maximum=100.0)
+        if d_s is not None:
+            d_s = check_float("d_s", d_s, minimum=0.0, maximum=self.collision.d_activation - 1e-3)
         if lambda_ is not None:
             self.visual.lambda_ = lambda_
         if k_posture is not None:
@@ -96,12 +117,18 @@ class HierarchicalController:
         if d_s is not None:
             self.collision.d_s = d_s
 
+    def _checked_q(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.robot.nq,) or not np.all(np.isfinite(q)):
+            raise ConfigError("q", f"configuration must be {self.robot.nq} finite numbers")
+        return q
+
     # --- the control step -----------------------------------------------------------------------------------
     def step(self, q: np.ndarray, features: FeatureMeasurement | None = None) -> StepResult:
         clock = time.perf_counter
         t0 = clock()
         state = self.state
-        state.update(q)
+        state.update(self._checked_q(q))
         t1 = clock()
         coll = self.collision.rows(state, self._d_prev)
         self._d_prev = coll.d_all
@@ -151,8 +178,7 @@ class HierarchicalController:
         v = self.v_prev.copy()
         step = lim.a_max * self.settings.dt
         v[6:] = np.clip(v[6:] - np.clip(v[6:], -step, step), lb[6:], ub[6:])
-        Ag = self.state.Ag
-        v[:6] = -np.linalg.solve(Ag[:, :6], Ag[:, 6:] @ v[6:])
+        v[:6] = base_velocity_from_momentum(self.state.Ag, v[6:])
         return v
 
     def active_constraints(self) -> tuple[str, ...]:

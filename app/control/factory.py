@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from app.control.types import CONTROLLERS, ControllerSettings
+from app.config.controller import CONTROLLERS, ControllerSettings
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
 

@@ -99,6 +99,7 @@ class StrictHierarchy:
         self.backend = backend
         self.eps1 = eps1
         self.w_slack = w_slack
+        self.exact_first = True  # the one-QP path for tasks that allow it (see `_exact_first`)
         self._N = np.zeros((nv, nv - 6))
         self._N[6:] = np.eye(nv - 6)
         self._v0 = np.zeros(nv)
@@ -159,7 +160,7 @@ class StrictHierarchy:
         # Attempt 1: all hard. Attempt 2: damper rates relaxed. Attempt 3: acceleration bounds too.
         lb, ub = self._box(red, relaxed)
         d_used = red.d
-        if task2 is not None and task1.exact_first and not relaxed:
+        if task2 is not None and task1.exact_first and self.exact_first and not relaxed:
             x = self._exact_first(task1, task2, eps2, red, lb, ub)
             if x is not None:
                 N, v0 = self._N, self._v0

@@ -41,7 +41,7 @@ class KinematicState:
 
     def update(self, q: np.ndarray) -> None:
         m, d = self.model, self.data
-        self.q = q
+        self.q = q.copy()
         self.Ag = pin.computeCentroidalMap(m, d, q)
         pin.updateFramePlacements(m, d)
         self.J_world = d.J
@@ -64,9 +64,10 @@ class KinematicState:
         w = np.concatenate([normals, cross(points, normals)], axis=1)  # K x 6
         return (w @ self.J_world) * self.joint_support[joint_ids]
 
-    def joint_twists(self, joint_ids: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """WORLD twists (K x 6, [linear at the origin; angular]) of the given joints' bodies at velocity v."""
-        return (self.joint_support[joint_ids] * v) @ self.J_world.T
+
+def base_velocity_from_momentum(Ag: np.ndarray, v_joints: np.ndarray) -> np.ndarray:
+    """The base velocity (LOCAL, 6) that makes `Ag [v_b; v_j] = 0`: `v_b = -A_b^-1 A_j v_j`."""
+    return -np.linalg.solve(Ag[:, :6], Ag[:, 6:] @ v_joints)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

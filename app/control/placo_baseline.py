@@ -30,7 +30,8 @@ import numpy as np
 import pinocchio as pin
 import placo
 
-from app.control.types import ControllerSettings, StepResult
+from app.config.controller import ControllerSettings
+from app.control.types import StepResult
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
 
@@ -154,7 +155,7 @@ class PlacoBaselineController:
                 raise RuntimeError(f"capsule frame {spec.frame!r} is not in PlaCo's model")
             frame = pm.frames[fid]
             length = float(np.linalg.norm(np.asarray(spec.p2) - np.asarray(spec.p1)))
-            placement = frame.placement * CapsuleSet._axis_placement(spec)
+            placement = frame.placement * CapsuleSet.axis_placement(spec)
             obj = pin.GeometryObject(
                 spec.name, frame.parentJoint, fid, placement, coal.Capsule(float(spec.radius), length)
             )

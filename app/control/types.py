@@ -1,31 +1,10 @@
-"""Values that cross the controller's boundary: its settings in, one step's result out."""
+"""What one control step returns. (The controller's settings are configuration: `app.config.controller`.)"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
-
-MODES = ("base_orientation", "visual_servoing")
-CONTROLLERS = ("hierarchy", "placo")
-
-
-@dataclass(frozen=True)
-class ControllerSettings:
-    """Gains in SI (1/s), distances in m. `xi` is the damper gain of eq. 5 (dimensionless, per step)."""
-
-    dt: float = 0.01
-    lambda_: float = 1.0  # visual servoing gain
-    k_posture: float = 1.0
-    k_orientation: float = 1.0
-    eps: float = 1e-3  # level-2 regularization on ||v||^2
-    mu: float = 0.05  # level-1 weight on ||v_j - v_prev,j||^2
-    eps_primary: float = 1e-4  # level-1 damping: damped least squares, no chattering near singularities
-    d_s: float = 0.03  # safety distance between capsules
-    d_activation: float = 0.15  # pairs closer than this get a damper row
-    xi: float = 0.5
-    brake_fraction: float = 0.25  # share of a pair's joint-acceleration capability its damper may claim
-    solver: str = "daqp"
 
 
 @dataclass

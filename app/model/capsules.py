@@ -75,7 +75,7 @@ class CapsuleSet:
         placed = list(zip(jMf, specs, strict=True))
         self.p1_joint = np.array([M.act(c.p1) for M, c in placed]).reshape(-1, 3)
         self.p2_joint = np.array([M.act(c.p2) for M, c in placed]).reshape(-1, 3)
-        self._axis_joint = np.array([(M * self._axis_placement(c)).homogeneous for M, c in placed]).reshape(-1, 4, 4)
+        self._axis_joint = np.array([(M * self.axis_placement(c)).homogeneous for M, c in placed]).reshape(-1, 4, 4)
         self._joints, self._joint_slot = np.unique(self.joint_ids, return_inverse=True)
         self._coal_geoms = [coal.Capsule(c.radius, float(np.linalg.norm(c.p2 - c.p1))) for c in specs]
         self._coal_tf = [coal.Transform3s() for _ in specs]
@@ -85,7 +85,7 @@ class CapsuleSet:
         for k, c in enumerate(specs):
             frame = model.frames[self.frame_ids[k]]
             self.geometry_model.addGeometryObject(pin.GeometryObject(
-                c.name, frame.parentJoint, self.frame_ids[k], frame.placement * self._axis_placement(c),
+                c.name, frame.parentJoint, self.frame_ids[k], frame.placement * self.axis_placement(c),
                 self._coal_geoms[k]))
         for i, j in self.pairs:
             self.geometry_model.addCollisionPair(pin.CollisionPair(int(i), int(j)))
@@ -93,7 +93,7 @@ class CapsuleSet:
         self._model = model
 
     @staticmethod
-    def _axis_placement(c: CapsuleSpec) -> pin.SE3:
+    def axis_placement(c: CapsuleSpec) -> pin.SE3:
         """Placement in the link frame of a frame centred on the segment with z along it (coal's capsule axis)."""
         axis = c.p2 - c.p1
         length = float(np.linalg.norm(axis))
@@ -110,7 +110,7 @@ class CapsuleSet:
     def world_segments(self, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
         """End points of every capsule in the world (K x 3 each), from `data.oMi`.
 
-        Also poses the coal geometries, for `coal_distances` on the same configuration.
+        Also keeps the capsules' world axis frames, which `coal_distances` reads: call it first.
         """
         H = np.array([data.oMi[int(j)].homogeneous for j in self._joints])[self._joint_slot]
         rot, pos = H[:, :3, :3], H[:, :3, 3]

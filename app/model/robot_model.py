@@ -55,7 +55,6 @@ class RobotModel:
         self.camera = config.camera
         self.camera_frame_id = self._add_camera_frame()
         self.data = self.model.createData()
-        self.mass = float(pin.computeTotalMass(self.model))
         self.limits = self._limits()
         self.q_d = self._nominal_posture()
 

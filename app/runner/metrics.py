@@ -10,21 +10,38 @@ LIMIT_TOL = 1e-6
 REVERSAL_MIN_SPEED = 1e-3
 
 
+def reversal_steps(v_joint: np.ndarray) -> np.ndarray:
+    """Steps at which one joint's velocity changes sign, between values above `REVERSAL_MIN_SPEED` in magnitude
+    (a zero crossing of a slow joint is not a reversal; slow samples in between do not hide one)."""
+    strong = np.flatnonzero(np.abs(v_joint) > REVERSAL_MIN_SPEED)
+    return strong[1:][np.diff(np.sign(v_joint[strong])) != 0]
+
+
 def velocity_reversals_per_s(v_joints: np.ndarray, dt: float) -> float:
-    """Largest over joints of the sign changes per second of the joint velocity, counting only changes between
-    values above `REVERSAL_MIN_SPEED` in magnitude (a zero crossing of a slow joint is not a reversal)."""
+    """Largest over joints of the sign changes per second of the joint velocity over the whole run."""
     if len(v_joints) < 2:
         return 0.0
-    worst = 0
-    for column in v_joints.T:
-        strong = column[np.abs(column) > REVERSAL_MIN_SPEED]
-        if len(strong) > 1:
-            worst = max(worst, int(np.count_nonzero(np.diff(np.sign(strong)) != 0)))
+    worst = max(len(reversal_steps(column)) for column in v_joints.T)
     return worst / (len(v_joints) * dt)
 
 
+def max_reversals_in_window(v_joints: np.ndarray, dt: float, window_s: float = 1.0) -> int:
+    """Largest over joints and over sliding windows of `window_s` of the number of reversals: a burst of
+    chatter that the whole-run rate averages away."""
+    width = max(1, round(window_s / dt))
+    worst = 0
+    for column in v_joints.T:
+        steps = reversal_steps(column)
+        if len(steps):
+            worst = max(worst, int(np.max(np.searchsorted(steps, steps + width) - np.arange(len(steps)))))
+    return worst
+
+
 def limit_violations(robot: RobotModel, q: np.ndarray, v: np.ndarray, dt: float) -> dict[str, int]:
-    """Counts of (step, joint) samples beyond each limit, with a 1e-6 tolerance."""
+    """Counts of (step, joint) samples beyond each limit, with a 1e-6 tolerance (on |dv| for accelerations).
+
+    The first sample's acceleration is counted from rest.
+    """
     lim = robot.limits
     qj, vj = q[:, 7:], v[:, 6:]
     acc = np.diff(np.vstack([np.zeros((1, vj.shape[1])), vj]), axis=0) / dt

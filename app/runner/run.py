@@ -14,14 +14,16 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from app.config.errors import ConfigError
+from app.config.robot import CameraConfig
 from app.config.scenario import Scenario, Target
 from app.control.factory import make_controller
 from app.model.camera import FeatureMeasurement, project_points
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
-from app.runner.metrics import limit_violations, velocity_reversals_per_s
+from app.runner.metrics import limit_violations, max_reversals_in_window, velocity_reversals_per_s
 from app.sim.kinematic import KinematicSimulation
-from app.sim.world import board_corners, check_features_in_image, desired_features_from_rotation
+from app.sim.world import board_corners, desired_features_from_rotation
 
 
 @dataclass
@@ -183,6 +185,7 @@ class ScenarioRunner:
                 "hold_steps": status_counts.get("hold", 0),
                 **limit_violations(robot, qs, vs_real, dt),
                 "max_velocity_reversals_per_s": velocity_reversals_per_s(vs_real[:, 6:], dt),
+                "max_velocity_reversals_in_1s": max_reversals_in_window(vs_real[:, 6:], dt),
                 "step_time_ms_median": float(np.median(step_time) * 1e3),
                 "step_time_ms_p99": float(np.percentile(step_time, 99) * 1e3),
             }
@@ -227,3 +230,15 @@ def write_outputs(result: RunResult, out_dir: Path) -> None:
             os.replace(staging / name, out_dir / name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def check_features_in_image(s: np.ndarray, camera: CameraConfig, margin_px: float, key: str, source=None) -> None:
+    inside = camera.in_image(s, margin_px)
+    if not np.all(inside):
+        uv = camera.to_pixels(s)[int(np.argmin(inside))]
+        raise ConfigError(
+            key,
+            f"feature at ({uv[0]:.1f}, {uv[1]:.1f}) px is outside the {camera.width_px} x {camera.height_px} image "
+            f"with a {margin_px:g} px margin",
+            source,
+        )

@@ -4,8 +4,9 @@ The joints move by the commanded joint velocities. The base displacement `delta_
 
     A(q_mid) difference(q_k, q_k+1) = 0,   q_mid = interpolate(q_k, q_k+1, 1/2)
 
-on the joint path, iterating the midpoint (a fixed point, converging in a few iterations). Stepping the QP's
-base velocity with Euler instead drifts ~1.4 deg over a 90 deg turn and moves the CoM by millimetres.
+on the joint path, iterating the midpoint (a fixed point, converging in a few iterations): the midpoint rule,
+second-order accurate (tested against a finely sub-stepped integration of the same joint path). Stepping the
+QP's base velocity with Euler instead drifts ~1.4 deg over a 90 deg turn and moves the CoM by millimetres.
 """
 
 from __future__ import annotations
@@ -13,11 +14,12 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from app.control.kinematics import base_velocity_from_momentum
 from app.model.robot_model import RobotModel
 
 
 class KinematicSimulation:
-    def __init__(self, robot: RobotModel, max_iterations: int = 20, tol: float = 1e-14):
+    def __init__(self, robot: RobotModel, max_iterations: int = 30, tol: float = 1e-14):
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()
@@ -31,11 +33,14 @@ class KinematicSimulation:
         for _ in range(self.max_iterations):
             q_next = pin.integrate(m, q, delta)
             Ag = pin.computeCentroidalMap(m, d, pin.interpolate(m, q, q_next, 0.5))
-            base = -np.linalg.solve(Ag[:, :6], Ag[:, 6:] @ delta[6:])
+            base = base_velocity_from_momentum(Ag, delta[6:])
             change = np.max(np.abs(base - delta[:6]))
             delta[:6] = base
             if change <= self.tol:
                 break
+        else:
+            if change > 1e-9:
+                raise RuntimeError(f"momentum-conserving base step did not converge (last change {change:.1e})")
         q_next = pin.integrate(m, q, delta)
         return q_next, delta / dt
 

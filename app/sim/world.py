@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from app.config.errors import ConfigError
 from app.config.robot import CameraConfig
 from app.model.camera import project_points
 
@@ -26,15 +25,3 @@ def desired_features_from_rotation(
     """The board as seen from the camera `oMc` turned about its own axes by `rpyToMatrix(rpy)`."""
     turned = pin.SE3(oMc.rotation @ pin.rpy.rpyToMatrix(*rpy), oMc.translation)
     return project_points(turned, corners, camera).s
-
-
-def check_features_in_image(s: np.ndarray, camera: CameraConfig, margin_px: float, key: str, source=None) -> None:
-    inside = camera.in_image(s, margin_px)
-    if not np.all(inside):
-        uv = camera.to_pixels(s)[int(np.argmin(inside))]
-        raise ConfigError(
-            key,
-            f"feature at ({uv[0]:.1f}, {uv[1]:.1f}) px is outside the {camera.width_px} x {camera.height_px} image "
-            f"with a {margin_px:g} px margin",
-            source,
-        )

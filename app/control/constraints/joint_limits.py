@@ -20,8 +20,6 @@ from app.model.robot_model import JointLimits
 
 
 class JointLimitConstraint:
-    name = "joint_limits"
-
     def __init__(self, limits: JointLimits, nv: int, dt: float, xi: float = 0.5):
         self.limits = limits
         self.dt = dt

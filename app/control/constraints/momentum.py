@@ -13,8 +13,6 @@ from app.control.kinematics import KinematicState
 
 
 class MomentumConstraint:
-    name = "momentum"
-
     def __init__(self):
         self._b = np.zeros(6)
 

@@ -32,13 +32,11 @@ class CollisionRows:
     h_max: np.ndarray  # K: `max(0, (d - d_s) / dt)`, the bound that only forbids reaching d_s in one step
     names: list[str]
     min_distance: float  # over every listed pair, m
-    min_pair: str
+    min_pair: str  # the pair at min_distance
     d_all: np.ndarray  # distance of every listed pair, m
 
 
 class SelfCollisionConstraint:
-    name = "self_collision"
-
     def __init__(
         self,
         capsules: CapsuleSet,

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.config.errors import ConfigError
+
 
 @dataclass
 class QP:
@@ -39,14 +41,16 @@ class QPBackend:
 
 
 def make_backend(name: str) -> QPBackend:
+    """A back-end by name; an unknown or uninstalled one is a `ConfigError` on the `solver` key."""
     from app.control.qp.daqp_backend import DaqpBackend
     from app.control.qp.qpsolvers_backend import QpsolversBackend
 
+    known = benchmark_backends()
+    if name not in known:
+        raise ConfigError("solver", f"unknown QP back-end {name!r} (installed: {', '.join(known)})")
     if name == "daqp":
         return DaqpBackend()
-    if name.endswith("-qpsolvers"):
-        return QpsolversBackend(name.removesuffix("-qpsolvers"))
-    return QpsolversBackend(name)
+    return QpsolversBackend(name.removesuffix("-qpsolvers"))
 
 
 def available_backends() -> list[str]:

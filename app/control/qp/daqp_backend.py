@@ -46,4 +46,7 @@ class DaqpBackend(QPBackend):
         x, _, exitflag, _ = daqp.solve(qp.P, qp.q, A, upper, lower, sense)
         if exitflag < 1:
             return QPSolution(None, False, f"daqp exitflag {exitflag}")
-        return QPSolution(np.asarray(x), True, "optimal")
+        x = np.asarray(x)
+        if not np.all(np.isfinite(x)):
+            return QPSolution(None, False, "daqp: non-finite solution")
+        return QPSolution(x, True, "optimal")
