@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from app.config.errors import ConfigError
+from app.config.robot import load_robot_config
 from app.config.scenario import load_scenario
 from app.control.qp import benchmark_backends
 from app.runner.run import ScenarioRunner
@@ -43,22 +45,30 @@ def _measure(path: Path, steps: int, overrides: list[str]) -> dict:
 
 
 def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | None = None, log=None) -> dict:
+    """The shipped G1 yaw 90 and VS pan 25 + tilt 10 scenarios, run on `robot`, per back-end, then PlaCo."""
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
-    steps = max(steps, 1000)
-    backends = backends or benchmark_backends()
-    orientation = SCENARIOS / f"{robot}_yaw_90.toml"
-    vs = SCENARIOS / f"{robot}_vs_pan25_tilt10.toml"
+    if steps < 1000:
+        raise ConfigError("--steps", f"at least 1000 steps per measurement, got {steps}")
+    known = benchmark_backends()
+    backends = backends or known
+    for name in backends:
+        if name not in known:
+            raise ConfigError("--backends", f"unknown QP back-end {name!r} (installed: {', '.join(known)})")
+    load_robot_config(robot)  # an unknown robot fails here, before anything runs
+    orientation = SCENARIOS / "g1_yaw_90.toml"
+    vs = SCENARIOS / "g1_vs_pan25_tilt10.toml"
+    on_robot = f'robot="{robot}"'
     per_backend: dict[str, dict] = {}
     for name in backends:
         log(f"bench: {name}: orientation ...")
-        o = _measure(orientation, steps, [f"solver={name!r}".replace("'", '"')])
+        o = _measure(orientation, steps, [on_robot, f'solver="{name}"'])
         log(f"bench: {name}: visual servoing ...")
-        v = _measure(vs, steps, [f"solver={name!r}".replace("'", '"')])
+        v = _measure(vs, steps, [on_robot, f'solver="{name}"'])
         per_backend[name] = {"orientation": o, "visual_servoing": v}
         log(f"bench: {name}: orientation {o['step_ms_median']:.3f} ms, VS {v['step_ms_median']:.3f} ms (median)")
     log("bench: PlaCo baseline, orientation ...")
     t0 = time.perf_counter()
-    placo = _measure(orientation, steps, ['controller="placo"'])
+    placo = _measure(orientation, steps, [on_robot, 'controller="placo"'])
     log(f"bench: placo {placo['step_ms_median']:.3f} ms ({time.perf_counter() - t0:.1f} s with loading)")
 
     clean = {n: r for n, r in per_backend.items()

@@ -69,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
 
-    bench = sub.add_parser("bench", help="time the control step on G1, per part and per QP back-end")
+    bench = sub.add_parser("bench", help="time the control step, per part and per QP back-end, against PlaCo")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--steps", type=int, default=1500, help="control steps per measurement (>= 1000)")
     bench.add_argument("--robot", default="g1")

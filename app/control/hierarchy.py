@@ -1,20 +1,27 @@
 """Two-level strict-priority QP over `v`, with every hard constraint in both levels.
 
-Level 1:  min ||J1 v - t1||^2 + eps1 ||v||^2   s.t. hard constraints
-Level 2:  min ||J2 v - t2||^2 + eps2 ||v||^2   s.t. hard constraints, O1 v = O1 v1
+Level 1:  min ||J1 v - t1||^2 + eps1 ||v||^2 + mu ||v_j - v_prev,j||^2   s.t. hard constraints
+Level 2:  min ||J2 v - t2||^2 + eps2 ||v||^2                            s.t. hard constraints, O1 v = O1 v1
 where `O1` are the level-1 optimality rows (full row rank, e.g. `J_cam` for visual servoing), so level 2 cannot
-degrade level 1. `eps1` damps level 1 (damped least squares).
+degrade level 1. `eps1` damps level 1 (damped least squares) and `mu` keeps it from reversing joint velocities
+from one step to the next when the task is out of reach.
+
+When the primary task has full row rank and can be met exactly under the hard constraints (orientation mode,
+almost every step), the hierarchy is one QP: level 2 with `J1 v = t1` as an equality. It is tried first; if it
+is infeasible, the two levels are solved in turn (there `eps1` and `mu` apply).
 
 Hard constraints: momentum `A v = b`, dampers `G v <= h` (self-collision), bounds from position and velocity
 limits, and acceleration bounds. `v = 0` satisfies all but the acceleration bounds, so a level-1 QP can only be
 infeasible through them and the way they combine with the rest (typically a damper whose row turns faster than
-the joints can brake). Relaxation, in this fixed order, each with slacks `s >= 0` weighted `w_slack ||s||^2`:
+the joints can brake). Relaxation, in this fixed order, each counted by name:
 
-1. `self_collision_rate`: the damper rows get slacks `G v <= h + s` capped at `h + s <= h_max`, the speed
-   that would reach `d_s` in one step: the approach *rate* is relaxed, never the safety distance.
-2. `acceleration_limits`: where a joint's acceleration interval misses its position/velocity interval, the
-   smallest widening that meets it (closed form, per joint); if still infeasible, every acceleration bound
-   gets a slack (`|v - v_prev| <= a_max dt + s`): the least overshoot that restores feasibility.
+0. `acceleration_limits`, before solving: where a joint's acceleration interval misses its position/velocity
+   interval, the smallest widening that meets it (closed form, per joint).
+1. `self_collision_rate`: the damper rows get slacks `G v <= h + s`, `s >= 0`, weighted `w_slack ||s||^2` and
+   capped at `h + s <= h_max`, the speed that would reach `d_s` in one step: the approach *rate* is relaxed,
+   never the safety distance.
+2. `acceleration_limits`: every acceleration bound gets a slack too (`|v - v_prev| <= a_max dt + s`): the least
+   overshoot that restores feasibility.
 
 Level 2 inherits the relaxed bounds (the level-1 slacks are added to the right-hand sides), so it is feasible
 whenever level 1 is; should it fail numerically, v1 is used. If level 1 fails after every relaxation, the
