@@ -21,7 +21,7 @@ the joints can brake). Relaxation, in this fixed order, each counted by name:
    capped at `h + s <= h_max`, the speed that would reach `d_s` in one step: the approach *rate* is relaxed,
    never the safety distance.
 2. `acceleration_limits`: every acceleration bound gets a slack too (`|v - v_prev| <= a_max dt + s`): the least
-   overshoot that restores feasibility.
+   overshoot that restores feasibility, the damper slacks then nearly free up to their caps.
 
 Level 2 inherits the relaxed bounds (the level-1 slacks are added to the right-hand sides), so it is feasible
 whenever level 1 is; should it fail numerically, v1 is used. If level 1 fails after every relaxation, the
@@ -243,6 +243,8 @@ class StrictHierarchy:
         P = np.zeros((n + m, n + m))
         P[:n, :n] = P1
         P[n:, n:] = self.w_slack * np.eye(m)
+        if soften_acc:  # the damper rates are already relaxed: use their slack up to its cap before overshooting
+            P[n + m_acc :, n + m_acc :] *= 1e-6
         q = np.concatenate([q1, np.zeros(m)])
         blocks = [np.hstack([red.F, np.zeros((len(red.f), m))])]
         rhs = [red.f]
