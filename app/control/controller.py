@@ -1,8 +1,9 @@
 """The paper's controller: a strict two-level hierarchy under hard momentum, collision and limit constraints.
 
 It owns, explicitly, the only state carried between steps: the previous command `v_prev` (for the acceleration
-limits), the previous capsule distances (for the dampers' approach speeds), the mode and the targets.
-Everything else is recomputed from `q` and the measured features each step.
+limits), the previous capsule distances (for the dampers' approach speeds), the mode and the targets; and, for
+display only, the last step's solution (`active_constraints`). Everything else is recomputed from `q` and the
+measured features each step.
 """
 
 from __future__ import annotations
@@ -156,7 +157,7 @@ class HierarchicalController:
             v = res.v
             status = "hold" if hold else ("relaxed" if res.relaxed else "ok")
         self.v_prev = v.copy()
-        self._last = (v, res, coll, lb_acc, ub_acc)
+        self._last = (v, res, coll, lb_acc.copy(), ub_acc.copy())
         error = task1.error
         if hold and self.mode == "visual_servoing" and features is not None and self.visual.s_d is not None:
             error = float(np.linalg.norm(features.s - self.visual.s_d))
