@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from app.config.scenario import load_scenario
@@ -97,3 +98,33 @@ def test_outputs_are_written_whole_or_not_at_all(tmp_path, g1, monkeypatch):
         write_outputs(result, tmp_path / "out")
     assert not (tmp_path / "out").exists()
     assert list(tmp_path.iterdir()) == []  # no staging directory left behind
+
+
+def test_timed_target_changes_are_applied_at_their_step(tmp_path, g1):
+    text = (SCENARIOS / "g1_yaw_90.toml").read_text().replace("duration_s = 20.0", "duration_s = 3.0")
+    text = text.replace("[target]", "[[changes]]\nat_s = 1.0\nbase_rpy_deg = [0.0, 0.0, -10.0]\n\n[target]")
+    path = tmp_path / "changes.toml"
+    path.write_text(text)
+    result = ScenarioRunner(load_scenario(path), robot=g1).run()
+    err = np.degrees(result.arrays["error"])
+    assert err[0] == pytest.approx(90.0)
+    assert err[99] < 90.0 - 30.0  # turning toward +90 deg yaw for the first second
+    assert err[100] == pytest.approx(10.0 + (90.0 - err[99]), abs=0.5)  # then the target is -10 deg
+    assert err[-1] < err[100]
+    R0 = ScenarioRunner(load_scenario(path), robot=g1).R0
+    np.testing.assert_allclose(result.arrays["R_target"], R0 @ pin.rpy.rpyToMatrix(0.0, 0.0, np.radians(-10.0)))
+
+
+def test_bench_json_has_the_figures_the_readme_quotes(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "bench", "--json", "--steps", "1000", "--backends", "daqp"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    for key in ("vs_step_ms_median", "orientation_step_ms_median", "placo_orientation_step_ms_median",
+                "orientation_ratio_vs_placo", "backend", "split_ms_median"):
+        assert key in report, key
+    assert report["backend"] == "daqp"
+    assert report["orientation_ratio_vs_placo"] == pytest.approx(
+        report["orientation_step_ms_median"] / report["placo_orientation_step_ms_median"])
+    assert set(report["split_ms_median"]["visual_servoing"]) == {"kinematics", "collision", "tasks", "qp"}
+    assert report["backends"]["daqp"]["visual_servoing"]["qp_failures"] == 0

@@ -126,8 +126,7 @@ class ScenarioRunner:
         for k in range(steps):
             if k in changes:
                 self._apply_target(changes[k])
-                if k == 0:
-                    err[0] = self._error(q, features)
+                err[k] = self._error(q, features)  # the error the controller acts on at this step
             t0 = time.perf_counter()
             res = self.controller.step(q, features) if vs else self.controller.step(q)
             step_time[k] = time.perf_counter() - t0
