@@ -19,7 +19,8 @@ class ControllerSettings:
     k_posture: float = 1.0
     k_orientation: float = 1.0
     eps: float = 1e-3  # level-2 regularization on ||v||^2
-    mu: float = 0.05  # level-1 weight on ||v_j - v_prev,j||^2
+    mu: float = 0.05  # level-1 weight on ||v_j - v_prev,j||^2 (against step-to-step reversals)
+    mu_posture: float = 5.0  # level-2 weight on ||v_j - v_prev,j||^2 (the posture level's, likewise)
     eps_primary: float = 1e-4  # level-1 damping: damped least squares, no chattering near singularities
     d_s: float = 0.03  # safety distance between capsules
     d_activation: float = 0.15  # pairs closer than this get a damper row

@@ -138,6 +138,7 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
         k_orientation=t.float("k_orientation", defaults.k_orientation, positive=True, maximum=100.0),
         eps=t.float("eps", defaults.eps, positive=True, maximum=1.0),
         mu=t.float("mu", defaults.mu, minimum=0.0, maximum=10.0),
+        mu_posture=t.float("mu_posture", defaults.mu_posture, minimum=0.0, maximum=100.0),
         eps_primary=t.float("eps_primary", defaults.eps_primary, positive=True, maximum=1.0),
         d_s=t.float("d_s", defaults.d_s, minimum=0.0, maximum=0.5),
         d_activation=t.float("d_activation", defaults.d_activation, positive=True, maximum=1.0),

@@ -147,7 +147,8 @@ class HierarchicalController:
         task2 = None if hold else self.posture.rows(state)
         constraints = HardConstraints(A, b, coll.G, coll.h, coll.h_max, lb, ub, lb_acc, ub_acc)
         t3 = clock()
-        res = self.hierarchy.solve(task1, task2, self.settings.eps, constraints, self.v_prev, self.settings.mu)
+        res = self.hierarchy.solve(task1, task2, self.settings.eps, constraints, self.v_prev, self.settings.mu,
+                                   self.settings.mu_posture)
         t4 = clock()
 
         if res.failed:

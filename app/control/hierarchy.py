@@ -1,10 +1,12 @@
 """Two-level strict-priority QP over `v`, with every hard constraint in both levels.
 
-Level 1:  min ||J1 v - t1||^2 + eps1 ||v||^2 + mu ||v_j - v_prev,j||^2   s.t. hard constraints
-Level 2:  min ||J2 v - t2||^2 + eps2 ||v||^2                            s.t. hard constraints, O1 v = O1 v1
+Level 1:  min ||J1 v - t1||^2 + eps1 ||v||^2 + mu  ||v_j - v_prev,j||^2   s.t. hard constraints
+Level 2:  min ||J2 v - t2||^2 + eps2 ||v||^2 + mu2 ||v_j - v_prev,j||^2   s.t. hard constraints, O1 v = O1 v1
 where `O1` are the level-1 optimality rows (full row rank, e.g. `J_cam` for visual servoing), so level 2 cannot
-degrade level 1. `eps1` damps level 1 (damped least squares) and `mu` keeps it from reversing joint velocities
-from one step to the next when the task is out of reach.
+degrade level 1. `eps1` damps level 1 (damped least squares). `mu` and `mu2` keep joint velocities from
+reversing from one step to the next when a level is pressed against its constraints (a stall on joint limits
+and capsule pairs, where the QP's solution is nearly degenerate and would otherwise flip every step); they act
+as a low-pass on the commanded velocity with a time constant of about `mu2` steps.
 
 When the primary task has full row rank and can be met exactly under the hard constraints (orientation mode,
 almost every step), the hierarchy is one QP: level 2 with `J1 v = t1` as an equality. It is tried first; if it
@@ -156,6 +158,7 @@ class StrictHierarchy:
         c: HardConstraints,
         v_prev: np.ndarray | None = None,
         mu: float = 0.0,
+        mu2: float = 0.0,
     ) -> HierarchyResult:
         red = self._eliminate_base(c)
         P1, q1 = self._reduce_task(task1, self.eps1)
@@ -199,6 +202,9 @@ class StrictHierarchy:
         optimality = task1.optimality if task1.optimality is not None else task1.J
         ON = optimality @ N
         P2, q2 = self._reduce_task(task2, eps2)
+        if mu2 > 0.0 and v_prev is not None:
+            P2 = P2 + mu2 * self._eye
+            q2 = q2 - mu2 * v_prev[6:]
         h2 = red.h if d_used is red.d else np.concatenate([red.f, d_used])
         x2 = self._solve(P2, q2, ON, ON @ x1, red.G, h2, np.minimum(lb, x1), np.maximum(ub, x1))
         if x2 is None:
