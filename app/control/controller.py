@@ -192,10 +192,10 @@ class HierarchicalController:
         names = []
         joints = self.robot.joint_names
         lim = self.robot.limits
-        at_ub = np.flatnonzero(v[6:] >= res.ub[6:] - _ACTIVE_TOL)
-        at_lb = np.flatnonzero(v[6:] <= res.lb[6:] + _ACTIVE_TOL)
+        at_ub = np.flatnonzero(v[6:] >= res.ub - _ACTIVE_TOL)
+        at_lb = np.flatnonzero(v[6:] <= res.lb + _ACTIVE_TOL)
         for i in np.concatenate([at_ub, at_lb]):
-            bound = res.ub[6 + i] if i in at_ub else res.lb[6 + i]
+            bound = res.ub[i] if i in at_ub else res.lb[i]
             if abs(abs(bound) - lim.v_max[i]) <= _ACTIVE_TOL:
                 kind = "velocity"
             elif abs(bound - (ub_acc[6 + i] if i in at_ub else lb_acc[6 + i])) <= _ACTIVE_TOL:

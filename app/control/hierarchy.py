@@ -70,7 +70,7 @@ class HierarchyResult:
     relaxed: list[str] = field(default_factory=list)
     level2_ok: bool = True
     failed: bool = False
-    lb: np.ndarray | None = None  # bounds on v in force at the solution (after relaxation)
+    lb: np.ndarray | None = None  # bounds on the joint velocities in force at the solution (after relaxation)
     ub: np.ndarray | None = None
     h: np.ndarray | None = None  # damper right-hand sides in force at the solution
 
@@ -115,9 +115,13 @@ class StrictHierarchy:
         self._eye = np.eye(nv - 6)
 
     def _eliminate_base(self, c: HardConstraints) -> _Reduced:
-        X = solve_small(c.A[:, :6], np.column_stack([c.A[:, 6:], c.b]))
-        self._N[:6] = -X[:, :-1]
-        self._v0[:6] = X[:, -1]
+        if np.any(c.b):
+            X = solve_small(c.A[:, :6], np.column_stack([c.A[:, 6:], c.b]))
+            self._N[:6] = -X[:, :-1]
+            self._v0[:6] = X[:, -1]
+        else:  # at rest (the usual case): v0 = 0
+            self._N[:6] = -solve_small(c.A[:, :6], c.A[:, 6:])
+            self._v0[:6] = 0.0
         N, v0 = self._N, self._v0
         self._NtN = N[:6].T @ N[:6] + self._eye
         Nb = N[:6]
@@ -174,8 +178,7 @@ class StrictHierarchy:
             x = self._exact_first(task1, task2, eps2, red, lb, ub)
             if x is not None:
                 N, v0 = self._N, self._v0
-                return HierarchyResult(N @ x + v0, relaxed, lb=np.concatenate([c.lb[:6], lb]),
-                                       ub=np.concatenate([c.ub[:6], ub]), h=red.d + c.G @ v0)
+                return HierarchyResult(N @ x + v0, relaxed, lb=lb, ub=ub, h=c.h)
         x1 = self._solve(P1, q1, None, None, red.G, red.h, lb, ub)
         if x1 is None and len(red.d):
             relaxed.append("self_collision_rate")
@@ -193,9 +196,9 @@ class StrictHierarchy:
         result = HierarchyResult(
             N @ x1 + v0,
             relaxed,
-            lb=np.concatenate([c.lb[:6], lb]),
-            ub=np.concatenate([c.ub[:6], ub]),
-            h=d_used + c.G @ v0,
+            lb=lb,
+            ub=ub,
+            h=d_used + (c.h - red.d),
         )
         if task2 is None:
             return result
