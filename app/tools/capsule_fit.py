@@ -288,10 +288,8 @@ def hull(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def _perpendicular_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    helper = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    w1 = np.cross(u, helper)
-    w1 /= np.linalg.norm(w1)
-    return w1, np.cross(u, w1)
+    w1, w2 = _perpendicular_bases(u[None, :])
+    return w1[0], w2[0]
 
 
 def _enclosing_along(points: np.ndarray, u: np.ndarray, c: np.ndarray, extra: float) -> tuple[float, float, float]:
