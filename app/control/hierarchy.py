@@ -13,9 +13,9 @@ almost every step), the hierarchy is one QP: level 2 with `J1 v = t1` as an equa
 is infeasible, the two levels are solved in turn (there `eps1` and `mu` apply).
 
 Hard constraints: momentum `A v = b`, dampers `G v <= h` (self-collision), bounds from position and velocity
-limits, and acceleration bounds. `v = 0` satisfies all but the acceleration bounds, so a level-1 QP can only be
-infeasible through them and the way they combine with the rest (typically a damper whose row turns faster than
-the joints can brake). Relaxation, in this fixed order, each counted by name:
+limits, and acceleration bounds. `v = 0` satisfies all but the acceleration bounds and the dampers of pairs
+already closer than `d_s` (asked to separate), so a level-1 QP can only be infeasible through those (typically a
+damper whose row turns faster than the joints can brake). Relaxation, in this fixed order, each counted by name:
 
 0. `acceleration_limits`, before solving: where a joint's acceleration interval misses its position/velocity
    interval, the smallest widening that meets it (closed form, per joint).

@@ -8,8 +8,10 @@ For a pair (1, 2) at distance `d` with witness points p1, p2 and unit normal n f
 where `u_brake` is the speed that can still be braked before reaching `d_s` (see `braking_speed`) at the
 deceleration this pair can get from the joints: with the row `g = n^T (J_p1 - J_p2)`, the joint acceleration
 bounds change `g v` by at most `sum_i |g_i| a_max,i` per second, of which a fraction `brake_fraction` is
-claimed, so the damper never asks for a deceleration the limbs cannot give. The bound is floored at 0:
-a pair already closer than `d_s` may not get closer, and the QP stays feasible (v = 0 satisfies it).
+claimed, so the damper never asks for a deceleration the limbs cannot give. A pair already closer than `d_s`
+(second-order drift of a limb sliding along another) is asked to separate at up to `recovery_speed`; where that
+is infeasible, the hierarchy's rate relaxation floors the bound at 0: it may not get closer, and the QP stays
+feasible (v = 0 satisfies it).
 Only pairs closer than `d_activation`, now or within `horizon_s` at their current approach speed, get a row.
 Distances and witness points come from coal.
 """
@@ -47,6 +49,7 @@ class SelfCollisionConstraint:
         dt: float,
         brake_fraction: float = 0.25,
         horizon_s: float = 0.2,
+        recovery_speed: float = 0.01,
     ):
         self.capsules = capsules
         self.d_s = d_s
@@ -55,6 +58,7 @@ class SelfCollisionConstraint:
         self.a_max = a_max
         self.brake_fraction = brake_fraction
         self.horizon_s = horizon_s
+        self.recovery_speed = recovery_speed
         self.dt = dt
         self._empty_names: list[str] = []
 
@@ -67,7 +71,8 @@ class SelfCollisionConstraint:
         decel = self.brake_fraction * (np.abs(G[:, 6:]) @ self.a_max) + 1e-9
         margin = d - self.d_s
         bound = np.minimum(self.xi * margin / self.dt, braking_speed(margin, decel, self.dt))
-        return G, np.maximum(bound, 0.0), np.maximum(margin / self.dt, 0.0)
+        bound = np.maximum(bound, -self.recovery_speed)  # inside d_s: separate, gently
+        return G, bound, np.maximum(margin / self.dt, 0.0)
 
     def rows(self, state: KinematicState, d_prev: np.ndarray | None = None) -> CollisionRows:
         """Rows for the pairs within `d_activation` now, or within `horizon_s` at the approach speed seen since
