@@ -154,6 +154,13 @@ class StrictHierarchy:
         q = -JN.T @ r + eps * (N[:6].T @ v0[:6])
         return P, q
 
+    def _level2_cost(self, task2: TaskRows, eps2: float, v_prev, mu2: float):
+        P2, q2 = self._reduce_task(task2, eps2)
+        if mu2 > 0.0 and v_prev is not None:
+            P2 = P2 + mu2 * self._eye
+            q2 = q2 - mu2 * v_prev[6:]
+        return P2, q2
+
     def solve(
         self,
         task1: TaskRows,
@@ -175,7 +182,7 @@ class StrictHierarchy:
         lb, ub = self._box(red, relaxed)
         d_used = red.d
         if task2 is not None and task1.exact_first and self.exact_first and not relaxed:
-            x = self._exact_first(task1, task2, eps2, red, lb, ub)
+            x = self._exact_first(task1, task2, eps2, red, lb, ub, v_prev, mu2)
             if x is not None:
                 N, v0 = self._N, self._v0
                 return HierarchyResult(N @ x + v0, relaxed, lb=lb, ub=ub, h=c.h)
@@ -204,10 +211,7 @@ class StrictHierarchy:
             return result
         optimality = task1.optimality if task1.optimality is not None else task1.J
         ON = optimality @ N
-        P2, q2 = self._reduce_task(task2, eps2)
-        if mu2 > 0.0 and v_prev is not None:
-            P2 = P2 + mu2 * self._eye
-            q2 = q2 - mu2 * v_prev[6:]
+        P2, q2 = self._level2_cost(task2, eps2, v_prev, mu2)
         h2 = red.h if d_used is red.d else np.concatenate([red.f, d_used])
         x2 = self._solve(P2, q2, ON, ON @ x1, red.G, h2, np.minimum(lb, x1), np.maximum(ub, x1))
         if x2 is None:
@@ -223,11 +227,11 @@ class StrictHierarchy:
         sol = self.backend.solve(QP(P, q, A, b, G, h, lb, ub))
         return sol.x if sol.ok else None
 
-    def _exact_first(self, task1: TaskRows, task2: TaskRows, eps2: float, red: _Reduced, lb, ub):
+    def _exact_first(self, task1: TaskRows, task2: TaskRows, eps2: float, red: _Reduced, lb, ub, v_prev, mu2):
         """When the primary task can be met exactly under the hard constraints, the strict hierarchy is one QP:
         level 2 with `J1 v = t1` as an equality. Infeasible -> None, and the two levels are solved in turn."""
         J1N = task1.J @ self._N
-        P2, q2 = self._reduce_task(task2, eps2)
+        P2, q2 = self._level2_cost(task2, eps2, v_prev, mu2)
         return self._solve(P2, q2, J1N, task1.target - task1.J @ self._v0, red.G, red.h, lb, ub)
 
     @staticmethod
