@@ -272,8 +272,10 @@ def test_distances_agree_with_coal_and_brute_force(name):
         pin.framesForwardKinematics(robot.model, data, q)
         a, b = caps.world_segments(data)
         res = caps.distances(a, b)
-        for k, (i, j) in enumerate(caps.pairs):
-            d, p_i, p_j, _ = caps.coal_distance(data, i, j)
+        coal_d = caps.compute_distances(data)
+        coal_p_i, coal_p_j, _ = caps.witness(np.arange(len(caps.pairs)))
+        for k in range(len(caps.pairs)):
+            d, p_i, p_j = coal_d[k], coal_p_i[k], coal_p_j[k]
             assert res.d[k] == pytest.approx(d, abs=1e-7), caps.pair_names[k]
             if d > 1e-6:
                 assert np.linalg.norm(res.p_j[k] - res.p_i[k]) == pytest.approx(d, abs=1e-7)

@@ -121,8 +121,10 @@ def test_numpy_distances_agree_with_coal(g1, g1_capsules, seed):
     state.update(random_q(g1, rng))
     a, b = g1_capsules.world_segments(state.data)
     dist = g1_capsules.distances(a, b)
-    for r, (i, j) in enumerate(g1_capsules.pairs):
-        d, p1, p2, n = g1_capsules.coal_distance(state.data, int(i), int(j))
+    coal_d = g1_capsules.compute_distances(state.data)
+    p_i, p_j, normal = g1_capsules.witness(np.arange(len(g1_capsules.pairs)))
+    for r in range(len(g1_capsules.pairs)):
+        d, p1, p2, n = coal_d[r], p_i[r], p_j[r], normal[r]
         if d > 1e-4:
             assert abs(d - dist.d[r]) < 1e-6
             np.testing.assert_allclose(p2 - p1, d * dist.n[r], atol=1e-5)

@@ -50,9 +50,6 @@ class KinematicState:
         self.oMc = d.oMf[fid]
         self.R_base = d.oMi[1].rotation
 
-    def com(self) -> np.ndarray:
-        return self.data.com[0].copy()
-
     def point_jacobian_along(
         self, joint_ids: np.ndarray, points: np.ndarray, normals: np.ndarray
     ) -> np.ndarray:

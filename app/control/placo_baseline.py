@@ -25,7 +25,6 @@ import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import coal
 import numpy as np
 import pinocchio as pin
 import placo
@@ -141,27 +140,12 @@ class PlacoBaselineController:
             w.set_velocity_limit(name, v_max if np.isfinite(v_max) else _FINITE_VELOCITY)
 
     def _set_capsules(self) -> None:
-        """Replace PlaCo's collision model, in place, by the CapsuleSet's capsules and listed pairs.
-
-        A capsule is `coal.Capsule(radius, full length)` about its local z, centred on the segment midpoint.
-        """
-        pm, gm = self.wrapper.model, self.wrapper.collision_model
+        """Replace PlaCo's collision model, in place, by the CapsuleSet's capsules and listed pairs."""
+        gm = self.wrapper.collision_model
         gm.removeAllCollisionPairs()
         while gm.ngeoms:
             gm.removeGeometryObject(gm.geometryObjects[gm.ngeoms - 1].name)
-        for spec in self.capsules.specs:
-            fid = pm.getFrameId(spec.frame)
-            if fid >= len(pm.frames):
-                raise RuntimeError(f"capsule frame {spec.frame!r} is not in PlaCo's model")
-            frame = pm.frames[fid]
-            length = float(np.linalg.norm(np.asarray(spec.p2) - np.asarray(spec.p1)))
-            placement = frame.placement * CapsuleSet.axis_placement(spec)
-            obj = pin.GeometryObject(
-                spec.name, frame.parentJoint, fid, placement, coal.Capsule(float(spec.radius), length)
-            )
-            gm.addGeometryObject(obj)
-        for i, j in self.capsules.pairs:
-            gm.addCollisionPair(pin.CollisionPair(int(i), int(j)))
+        self.capsules.add_to(gm, self.wrapper.model)
 
     def _base_frame(self) -> tuple[str, np.ndarray]:
         """The body frame of the root link (the orientation task's frame) and its rotation in the base joint."""

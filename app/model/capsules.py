@@ -22,7 +22,6 @@ class PairDistances:
     """For each queried pair (capsule i, capsule j): signed surface distance `d` (negative when penetrating),
     witness points on each surface in the world `p_i`, `p_j`, and the unit normal `n` from i to j."""
 
-    pair_index: np.ndarray
     d: np.ndarray
     p_i: np.ndarray
     p_j: np.ndarray
@@ -75,22 +74,26 @@ class CapsuleSet:
         placed = list(zip(jMf, specs, strict=True))
         self.p1_joint = np.array([M.act(c.p1) for M, c in placed]).reshape(-1, 3)
         self.p2_joint = np.array([M.act(c.p2) for M, c in placed]).reshape(-1, 3)
-        self._axis_joint = np.array([(M * self.axis_placement(c)).homogeneous for M, c in placed]).reshape(-1, 4, 4)
         self._joints, self._joint_slot = np.unique(self.joint_ids, return_inverse=True)
-        self._coal_geoms = [coal.Capsule(c.radius, float(np.linalg.norm(c.p2 - c.p1))) for c in specs]
-        self._coal_tf = [coal.Transform3s() for _ in specs]
-        self._request = coal.DistanceRequest()
-        self._result = coal.DistanceResult()
         self.geometry_model = pin.GeometryModel()
-        for k, c in enumerate(specs):
-            frame = model.frames[self.frame_ids[k]]
-            self.geometry_model.addGeometryObject(pin.GeometryObject(
-                c.name, frame.parentJoint, self.frame_ids[k], frame.placement * self.axis_placement(c),
-                self._coal_geoms[k]))
-        for i, j in self.pairs:
-            self.geometry_model.addCollisionPair(pin.CollisionPair(int(i), int(j)))
+        self.add_to(self.geometry_model, model)
         self.geometry_data = pin.GeometryData(self.geometry_model)
         self._model = model
+
+    def add_to(self, geometry_model: pin.GeometryModel, model: pin.Model) -> None:
+        """Add these capsules (coal capsules about their local z) and the listed pairs to a geometry model of
+        `model`, which may be another Pinocchio model of the same robot (frames are found by name)."""
+        first = geometry_model.ngeoms
+        for c in self.specs:
+            fid = model.getFrameId(c.frame)
+            if fid >= len(model.frames):
+                raise ConfigError(f"capsule.{c.name}.frame", f"no frame named {c.frame!r} in the model")
+            frame = model.frames[fid]
+            capsule = coal.Capsule(c.radius, float(np.linalg.norm(c.p2 - c.p1)))
+            geometry_model.addGeometryObject(
+                pin.GeometryObject(c.name, frame.parentJoint, fid, frame.placement * self.axis_placement(c), capsule))
+        for i, j in self.pairs:
+            geometry_model.addCollisionPair(pin.CollisionPair(first + int(i), first + int(j)))
 
     @staticmethod
     def axis_placement(c: CapsuleSpec) -> pin.SE3:
@@ -108,15 +111,11 @@ class CapsuleSet:
         return len(self.specs)
 
     def world_segments(self, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
-        """End points of every capsule in the world (K x 3 each), from `data.oMi`.
-
-        Also keeps the capsules' world axis frames, which `coal_distances` reads: call it first.
-        """
+        """End points of every capsule in the world (K x 3 each), from `data.oMi`."""
         H = np.array([data.oMi[int(j)].homogeneous for j in self._joints])[self._joint_slot]
         rot, pos = H[:, :3, :3], H[:, :3, 3]
         a = np.einsum("kij,kj->ki", rot, self.p1_joint) + pos
         b = np.einsum("kij,kj->ki", rot, self.p2_joint) + pos
-        self._world_axis = H @ self._axis_joint
         return a, b
 
     def distances(self, a: np.ndarray, b: np.ndarray, pairs: np.ndarray | None = None) -> PairDistances:
@@ -132,7 +131,6 @@ class CapsuleSet:
         n[dist <= 1e-12] = (0.0, 0.0, 1.0)
         ri, rj = self.radius[i], self.radius[j]
         return PairDistances(
-            pair_index=np.arange(len(pairs)),
             d=dist - ri - rj,
             p_i=ci + ri[:, None] * n,
             p_j=cj - rj[:, None] * n,
@@ -157,29 +155,3 @@ class CapsuleSet:
             p_j[r] = res.getNearestPoint2()
             n[r] = res.normal
         return p_i, p_j, n
-
-    def coal_distances(self, pairs: np.ndarray) -> PairDistances:
-        """coal's distance and witness points for `pairs`, at the configuration of the last `world_segments`."""
-        k = len(pairs)
-        d, p_i, p_j, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3))
-        posed = set()
-        res, req = self._result, self._request
-        for r, (i, j) in enumerate(pairs.tolist()):
-            for c in (i, j):
-                if c not in posed:
-                    H = self._world_axis[c]
-                    self._coal_tf[c].setRotation(H[:3, :3])
-                    self._coal_tf[c].setTranslation(H[:3, 3])
-                    posed.add(c)
-            res.clear()
-            d[r] = coal.distance(self._coal_geoms[i], self._coal_tf[i], self._coal_geoms[j], self._coal_tf[j], req, res)
-            p_i[r] = res.getNearestPoint1()
-            p_j[r] = res.getNearestPoint2()
-            n[r] = res.normal
-        return PairDistances(pair_index=np.arange(k), d=d, p_i=p_i, p_j=p_j, n=n)
-
-    def coal_distance(self, data: pin.Data, i: int, j: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        """coal's distance between capsules i and j at `data`: (d, p_i, p_j, n from i to j), in the world."""
-        self.world_segments(data)
-        r = self.coal_distances(np.array([[i, j]]))
-        return float(r.d[0]), r.p_i[0], r.p_j[0], r.n[0]

@@ -105,8 +105,3 @@ class RobotModel:
     def joint_index(self, name: str) -> int:
         """Index of a joint in the joint part of `v` (0 .. n-1)."""
         return self.joint_names.index(name)
-
-    def frame_id(self, name: str) -> int:
-        if not self.model.existFrame(name):
-            raise ConfigError("frame", f"no frame named {name!r} in the model of {self.config.name}")
-        return self.model.getFrameId(name)
