@@ -18,12 +18,12 @@ from app.config.errors import ConfigError
 from app.config.robot import CameraConfig
 from app.config.scenario import Scenario, Target
 from app.control.factory import make_controller
-from app.model.camera import FeatureMeasurement, project_points
+from app.model.camera import FeatureMeasurement
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
 from app.runner.metrics import limit_violations, max_reversals_in_window, velocity_reversals_per_s
 from app.sim.kinematic import KinematicSimulation
-from app.sim.world import board_corners, desired_features_from_rotation
+from app.sim.world import BoardWorld, desired_features_from_rotation
 
 
 @dataclass
@@ -53,11 +53,8 @@ class ScenarioRunner:
             scenario.controller, self.robot, self.capsules, scenario.settings, scenario.mode
         )
         self.q0 = self.robot.q_d.copy()
-        self._data = self.robot.model.createData()
-        pin.framesForwardKinematics(self.robot.model, self._data, self.q0)
-        self.oMc0 = self._data.oMf[self.robot.camera_frame_id].copy()
-        self.R0 = self._data.oMi[1].rotation.copy()
-        self.board = board_corners(self.oMc0, scenario.board.distance_m, scenario.board.size_m)
+        self.world = BoardWorld(self.robot, scenario.board.distance_m, scenario.board.size_m, self.q0)
+        self.oMc0, self.R0, self.board = self.world.oMc0, self.world.R0, self.world.corners
         if scenario.mode == "visual_servoing":
             key = "board"
             check_features_in_image(self.features(self.q0).s, self.robot.camera, scenario.image_margin_px, key,
@@ -68,24 +65,10 @@ class ScenarioRunner:
             self.targets.append((step, self._resolve(change.target, f"changes[{i}]")))
 
     def _resolve(self, target: Target, key: str):
-        """Orientation targets -> world rotation; VS targets -> desired features (validated inside the image)."""
-        sc = self.scenario
-        if sc.mode == "base_orientation":
-            return self.R0 @ pin.rpy.rpyToMatrix(*target.base_rpy)
-        if target.desired_camera_rpy is not None:
-            s_d = desired_features_from_rotation(self.oMc0, self.board, target.desired_camera_rpy, self.robot.camera)
-            check_features_in_image(s_d, self.robot.camera, sc.image_margin_px, f"{key}.desired_camera_rpy_deg",
-                                    sc.source)
-        else:
-            s_d = target.desired_image_points
-            check_features_in_image(s_d, self.robot.camera, sc.image_margin_px, f"{key}.desired_image_points",
-                                    sc.source)
-        return s_d
+        return resolve_target(self.scenario, self.world, target, key)
 
     def features(self, q: np.ndarray) -> FeatureMeasurement:
-        pin.framesForwardKinematics(self.robot.model, self._data, q)
-        oMc = self._data.oMf[self.robot.camera_frame_id]
-        return project_points(oMc, self.board, self.robot.camera)
+        return self.world.features(q)
 
     def _apply_target(self, target) -> None:
         self.target = target
@@ -241,3 +224,18 @@ def check_features_in_image(s: np.ndarray, camera: CameraConfig, margin_px: floa
             f"with a {margin_px:g} px margin",
             source,
         )
+
+
+def resolve_target(scenario: Scenario, world: BoardWorld, target: Target, key: str):
+    """Orientation targets -> world rotation; VS targets -> desired features (validated inside the image)."""
+    camera = world.robot.camera
+    if scenario.mode == "base_orientation":
+        return world.R0 @ pin.rpy.rpyToMatrix(*target.base_rpy)
+    if target.desired_camera_rpy is not None:
+        s_d = desired_features_from_rotation(world.oMc0, world.corners, target.desired_camera_rpy, camera)
+        key = f"{key}.desired_camera_rpy_deg"
+    else:
+        s_d = target.desired_image_points
+        key = f"{key}.desired_image_points"
+    check_features_in_image(s_d, camera, scenario.image_margin_px, key, scenario.source)
+    return s_d

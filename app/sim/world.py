@@ -25,3 +25,23 @@ def desired_features_from_rotation(
     """The board as seen from the camera `oMc` turned about its own axes by `rpyToMatrix(rpy)`."""
     turned = pin.SE3(oMc.rotation @ pin.rpy.rpyToMatrix(*rpy), oMc.translation)
     return project_points(turned, corners, camera).s
+
+
+class BoardWorld:
+    """The world of a session: the board, fixed where the head camera sees it at `q0`, and what the camera
+    measures of it at any `q`."""
+
+    def __init__(self, robot, distance_m: float, size_m: float, q0: np.ndarray):
+        self.robot = robot
+        self._data = robot.model.createData()
+        pin.framesForwardKinematics(robot.model, self._data, q0)
+        self.oMc0 = self._data.oMf[robot.camera_frame_id].copy()
+        self.R0 = self._data.oMi[1].rotation.copy()
+        self.corners = board_corners(self.oMc0, distance_m, size_m)
+
+    def camera_pose(self, q: np.ndarray) -> pin.SE3:
+        pin.framesForwardKinematics(self.robot.model, self._data, q)
+        return self._data.oMf[self.robot.camera_frame_id].copy()
+
+    def features(self, q: np.ndarray, margin_px: float = 0.0):
+        return project_points(self.camera_pose(q), self.corners, self.robot.camera, margin_px)

@@ -1,0 +1,342 @@
+"""The server loop: a `TeleopSession` stepped at a fixed rate on simulation time, in its own process.
+
+A UI in the same process as the controller stalls it (a 30 Hz viser publisher pushed a 500 Hz loop's period
+p99 to 13.8 ms; in its own process 2.0 ms, see ../shared/NOTES.md). So the session lives in a child process:
+commands go in through a queue and are applied between two steps; the newest snapshot comes out through a
+shared-memory latest-value channel that never blocks the loop. `LoopProcess` is the one client interface, used
+alike by the viser app, the tests and scripts (headless: nothing here imports a UI).
+
+Step k is due at `t0 + k dt / speed` of the wall clock. A step that starts late is an overrun; when the loop
+falls more than `max_lag_periods` behind it drops the debt instead of bursting to catch up.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import queue
+import threading
+import time
+import traceback
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.config.errors import ConfigError
+from app.config.fields import check_float
+from app.server import commands as cmd
+from app.server.channel import LatestValue
+from app.server.snapshot import LoopTiming, Snapshot
+
+STARTUP_ID = 0  # the reply id of the loop's start (or its failure to start)
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """What the loop process builds: the robot, a scenario file (or the default interactive one), its
+    overrides, and the pace."""
+
+    robot: str = "g1"
+    scenario: str | None = None
+    overrides: tuple[str, ...] = ()
+    speed: float = 1.0
+    publish_hz: float = 100.0  # full snapshots at most this often (also after every command)
+    timing_window: int = 1000  # periods kept for the statistics
+    max_lag_periods: int = 5
+
+    def build_session(self):
+        from app.config.scenario import load_scenario
+        from app.server.session import TeleopSession, default_scenario
+
+        if self.scenario is not None:
+            scenario = load_scenario(self.scenario, list(self.overrides))
+            if scenario.robot != self.robot:
+                raise ConfigError("--robot", f"{self.scenario} is a scenario for {scenario.robot!r}, not "
+                                             f"{self.robot!r}")
+            return TeleopSession(scenario, use_scenario_target=True)
+        return TeleopSession(default_scenario(self.robot, list(self.overrides)))
+
+
+def check_speed(value) -> float:
+    return check_float("speed", value, positive=True, minimum=0.01, maximum=100.0)
+
+
+class _Pacer:
+    """Fixed-rate schedule on the wall clock and the statistics of the periods actually run."""
+
+    def __init__(self, dt: float, speed: float, window: int, max_lag: int):
+        self.dt, self.speed, self.max_lag = dt, speed, max_lag
+        self.periods: deque[float] = deque(maxlen=window)
+        self.overruns = 0
+        self.due = time.perf_counter()
+        self._last_start: float | None = None
+        self._sim_wall: deque[tuple[float, float]] = deque(maxlen=window)
+
+    @property
+    def period(self) -> float:
+        return self.dt / self.speed
+
+    def set_speed(self, speed: float) -> None:
+        self.speed = speed
+        self.restart()
+
+    def restart(self) -> None:
+        """After a pause: the next step is due now, and no period spans the pause."""
+        self.due = time.perf_counter()
+        self._last_start = None
+        self._sim_wall.clear()
+
+    def started_step(self, now: float, sim_t: float) -> None:
+        if self._last_start is not None:
+            self.periods.append(now - self._last_start)
+        if now - self.due > self.period:
+            self.overruns += 1
+        self._last_start = now
+        self._sim_wall.append((now, sim_t))
+        self.due += self.period
+        if now - self.due > self.max_lag * self.period:
+            self.due = now + self.period
+
+    def timing(self, rate_hz: float) -> LoopTiming:
+        p = np.asarray(self.periods) * 1e3
+        rtf = 0.0
+        if len(self._sim_wall) > 1:
+            (w0, s0), (w1, s1) = self._sim_wall[0], self._sim_wall[-1]
+            rtf = (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
+        return LoopTiming(rate_hz=rate_hz, speed=self.speed,
+                          period_ms_median=float(np.median(p)) if len(p) else 0.0,
+                          period_ms_p99=float(np.percentile(p, 99)) if len(p) else 0.0,
+                          overruns=self.overruns, real_time_factor=rtf)
+
+    def reset_stats(self) -> None:
+        self.periods.clear()
+        self.overruns = 0
+
+
+def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop) -> None:
+    """The child process: build the session, then step, apply commands and publish until told to stop."""
+    channel = LatestValue(channel_name, create=False)
+    try:
+        session = spec.build_session()
+    except ConfigError as e:
+        replies.put(cmd.Reply(STARTUP_ID, False, str(e)))
+        channel.close()
+        return
+    except Exception as e:  # a failed start is reported, never silent
+        replies.put(cmd.Reply(STARTUP_ID, False, f"{type(e).__name__}: {e}\n{traceback.format_exc()}"))
+        channel.close()
+        return
+    pacer = _Pacer(session.settings.dt, spec.speed, spec.timing_window, spec.max_lag_periods)
+    seq = 0
+    last_id = 0
+    last_publish = 0.0
+    min_publish = 1.0 / spec.publish_hz
+
+    def publish(detail_due: bool) -> None:
+        nonlocal seq, last_publish
+        seq += 1
+        snap: Snapshot = session.snapshot(detail=detail_due)
+        snap.timing = pacer.timing(1.0 / session.settings.dt)
+        snap.seq, snap.wall_time, snap.last_command_id = seq, time.time(), last_id
+        channel.write(snap)
+        last_publish = time.perf_counter()
+
+    replies.put(cmd.Reply(STARTUP_ID, True, f"{session.robot.config.name} ready"))
+    publish(True)
+    was_stepping = False
+    try:
+        while not stop.is_set():
+            timeout = max(0.0, pacer.due - time.perf_counter()) if session.wants_step() else 0.05
+            try:
+                env = commands.get(timeout=timeout) if timeout > 0 else commands.get_nowait()
+            except queue.Empty:
+                env = None
+            answers = []
+            while env is not None:
+                last_id = env.id
+                answers.append(_apply(session, pacer, env))
+                try:
+                    env = commands.get_nowait()
+                except queue.Empty:
+                    env = None
+            if answers:  # published before answering: a reply means the snapshot already shows its effect
+                publish(True)
+                for answer in answers:
+                    replies.put(answer)
+            if not session.wants_step():
+                was_stepping = False
+                continue
+            now = time.perf_counter()
+            if now < pacer.due:
+                continue
+            if not was_stepping:
+                pacer.restart()
+                now = pacer.due
+            was_stepping = True
+            pacer.started_step(now, session.t)
+            try:
+                session.advance()
+            except Exception as e:  # the loop survives a failed step; the robot is stopped
+                session.run_state = "paused"
+                session.message = f"step failed, paused: {type(e).__name__}: {e}"
+                was_stepping = False
+            publish(time.perf_counter() - last_publish >= min_publish)
+    finally:
+        channel.close()
+
+
+def _apply(session, pacer: _Pacer, env: cmd.Envelope) -> cmd.Reply:
+    c = env.command
+    try:
+        if isinstance(c, cmd.SetSpeed):
+            session.check_sender(env.sender, "SetSpeed")
+            pacer.set_speed(check_speed(c.factor))
+            message = f"speed x{pacer.speed:g}"
+        else:
+            message = session.apply(c, env.sender)
+            if isinstance(c, (cmd.Reset, cmd.LoadScenario)):
+                pacer.reset_stats()
+    except ConfigError as e:
+        return cmd.Reply(env.id, False, str(e), env.sender)
+    except Exception as e:  # a command that breaks is refused, the loop goes on
+        return cmd.Reply(env.id, False, f"{type(c).__name__} failed: {type(e).__name__}: {e}", env.sender)
+    return cmd.Reply(env.id, True, message, env.sender)
+
+
+class LoopProcess:
+    """Starts the loop process and talks to it: `send` commands, read the `latest` snapshot, collect replies.
+
+    Thread-safe: a UI's callbacks may send from several threads while another drains the replies.
+    """
+
+    def __init__(self, spec: LoopSpec | None = None):
+        self.spec = spec or LoopSpec()
+        check_speed(self.spec.speed)
+        ctx = mp.get_context("spawn")
+        self._commands = ctx.Queue()
+        self._replies = ctx.Queue()
+        self._stop = ctx.Event()
+        self._channel = LatestValue()
+        self._process = ctx.Process(target=_loop_main, name="orbit-teleop-loop",
+                                    args=(self.spec, self._commands, self._replies, self._channel.name, self._stop),
+                                    daemon=True)
+        self._lock = threading.Lock()
+        self._next_id = STARTUP_ID
+        self._received: dict[int, cmd.Reply] = {}
+        self._unclaimed: deque[cmd.Reply] = deque(maxlen=1000)
+        self._waited: set[int] = set()
+
+    def start(self, timeout: float = 120.0) -> LoopProcess:
+        """Starts the process and waits until its session is built; a bad robot or scenario raises ConfigError."""
+        self._process.start()
+        self._waited.add(STARTUP_ID)
+        reply = self._wait_reply(STARTUP_ID, timeout)
+        if not reply.ok:
+            self.close()
+            raise ConfigError("startup", reply.message)
+        return self
+
+    def __enter__(self) -> LoopProcess:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def alive(self) -> bool:
+        return self._process.is_alive()
+
+    def send(self, command, sender: str = "") -> int:
+        with self._lock:
+            self._next_id += 1
+            cid = self._next_id
+        self._commands.put(cmd.Envelope(cid, command, sender))
+        return cid
+
+    def request(self, command, timeout: float = 10.0, sender: str = "") -> cmd.Reply:
+        """Sends and waits for the reply."""
+        with self._lock:
+            self._next_id += 1
+            cid = self._next_id
+            self._waited.add(cid)
+        self._commands.put(cmd.Envelope(cid, command, sender))
+        return self._wait_reply(cid, timeout)
+
+    def _wait_reply(self, cid: int, timeout: float) -> cmd.Reply:
+        deadline = time.monotonic() + timeout
+        while True:
+            with self._lock:
+                if cid in self._received:
+                    self._waited.discard(cid)
+                    return self._received.pop(cid)
+            self._pump(min(0.05, max(0.0, deadline - time.monotonic())))
+            dead = not self._process.is_alive() and self._replies.empty()
+            if dead or time.monotonic() > deadline:
+                with self._lock:
+                    self._waited.discard(cid)
+                if not self._process.is_alive():
+                    raise RuntimeError(f"the loop process exited (code {self._process.exitcode})")
+                raise TimeoutError(f"no reply to command {cid} within {timeout} s")
+
+    def _pump(self, timeout: float) -> None:
+        try:
+            reply = self._replies.get(timeout=timeout) if timeout > 0 else self._replies.get_nowait()
+        except queue.Empty:
+            return
+        with self._lock:
+            if reply.id in self._waited:
+                self._received[reply.id] = reply
+            else:
+                self._unclaimed.append(reply)
+
+    def replies(self) -> list[cmd.Reply]:
+        """Replies to commands sent with `send` (nobody waits for them), oldest first."""
+        while True:
+            try:
+                reply = self._replies.get_nowait()
+            except queue.Empty:
+                break
+            with self._lock:
+                (self._received.__setitem__(reply.id, reply) if reply.id in self._waited
+                 else self._unclaimed.append(reply))
+        with self._lock:
+            out = list(self._unclaimed)
+            self._unclaimed.clear()
+        return out
+
+    def latest(self) -> Snapshot | None:
+        return self._channel.read()
+
+    def sequence(self) -> int:
+        return self._channel.sequence()
+
+    def wait_for(self, predicate, timeout: float = 30.0, poll: float = 0.01) -> Snapshot:
+        """The first snapshot that satisfies `predicate`; TimeoutError with the last one seen otherwise."""
+        deadline = time.monotonic() + timeout
+        snap = None
+        while time.monotonic() < deadline:
+            snap = self.latest()
+            if snap is not None and predicate(snap):
+                return snap
+            if not self._process.is_alive():
+                raise RuntimeError(f"the loop process exited (code {self._process.exitcode})")
+            time.sleep(poll)
+        raise TimeoutError(f"condition not met within {timeout} s; last snapshot: "
+                           f"{_describe(snap) if snap is not None else 'none'}")
+
+    def close(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        if self._process.pid is not None:
+            self._process.join(timeout)
+            if self._process.is_alive():
+                self._process.kill()
+                self._process.join(1.0)
+        for q in (self._commands, self._replies):
+            q.close()
+            q.cancel_join_thread()
+        self._channel.close()
+
+
+def _describe(s: Snapshot) -> str:
+    return (f"t={s.t:.2f} state={s.run_state} mode={s.mode} orientation_error={np.degrees(s.orientation_error):.3f}"
+            f" deg feature_error={s.feature_error:.4f} status={s.qp_status} {s.message}")

@@ -1,0 +1,78 @@
+"""What the server loop publishes after a control step: everything a UI draws or a recorder keeps, as plain
+data (numpy arrays and numbers), so that observers never reach into the controller."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class CapsuleView:
+    a: np.ndarray  # K x 3 segment ends in the world
+    b: np.ndarray
+    radius: np.ndarray  # K
+    pairs: np.ndarray  # P x 2 capsule indices
+    d: np.ndarray  # P surface distances, m
+    close: np.ndarray  # indices of pairs closer than d_activation
+    p_i: np.ndarray  # their closest points
+    p_j: np.ndarray
+
+    def capsule_min_distance(self) -> np.ndarray:
+        """Per capsule, the smallest distance over the pairs it is in (inf when in none)."""
+        out = np.full(len(self.radius), np.inf)
+        np.minimum.at(out, self.pairs[:, 0], self.d)
+        np.minimum.at(out, self.pairs[:, 1], self.d)
+        return out
+
+
+@dataclass
+class LoopTiming:
+    """The loop's own period statistics over its recent window (wall clock)."""
+
+    rate_hz: float = 0.0
+    speed: float = 1.0
+    period_ms_median: float = 0.0
+    period_ms_p99: float = 0.0
+    overruns: int = 0  # steps that started later than one period after they were due
+    real_time_factor: float = 0.0  # simulation time per wall-clock time while running
+
+
+@dataclass
+class Snapshot:
+    t: float
+    steps: int
+    dt: float
+    run_state: str
+    mode: str
+    controller: str
+    robot: str
+    scenario: str
+    q: np.ndarray
+    v: np.ndarray
+    goal_rpy: np.ndarray  # the operator's goal, world roll/pitch/yaw (rad)
+    target_rpy: np.ndarray  # the rate-limited target the controller tracks
+    orientation_error: float  # rad, base to goal
+    s: np.ndarray  # current image points (normalized)
+    s_visible: np.ndarray
+    s_goal: np.ndarray
+    s_cmd: np.ndarray
+    feature_error: float
+    momentum_norm: float  # |h| of the integrated step
+    momentum_residual: float  # |A(q) v| of the command
+    min_distance: float
+    qp_status: str
+    relaxed: tuple[str, ...]
+    active: tuple[str, ...]
+    stalled: str
+    step_ms: float
+    gains: dict[str, float]
+    message: str
+    operator: str  # the client holding control, "" if none
+    board: np.ndarray
+    capsules: CapsuleView | None = None
+    timing: LoopTiming = field(default_factory=LoopTiming)
+    seq: int = 0  # incremented by the loop at every publication
+    wall_time: float = 0.0  # time.time() at publication, for latency measurements
+    last_command_id: int = 0  # the newest command applied before this snapshot's step
