@@ -57,6 +57,36 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from app.server.loop import LoopSpec, check_speed
+    from app.ui.app import TeleopApp
+
+    check_speed(args.speed)
+    if not 0 < args.port < 65536:
+        raise ConfigError("--port", f"must be in 1..65535, got {args.port}")
+    spec = LoopSpec(robot=args.robot, scenario=args.scenario, overrides=tuple(args.set), speed=args.speed)
+    if args.host not in LOOPBACK:
+        print(f"orbit-teleop: warning: serving on {args.host}: anyone who can reach this address on the network "
+              "can drive the robot", file=sys.stderr)
+    print(f"orbit-teleop: starting {args.robot} ...", file=sys.stderr, flush=True)
+    try:
+        app = TeleopApp(spec, host=args.host, port=args.port)
+    except OSError as e:
+        raise ConfigError("--port", f"cannot listen on {args.host}:{args.port}: {e.strerror or e}") from None
+    print(f"orbit-teleop: open {app.url} (paused at q_d: take control, set a target, press Start; Ctrl-C quits)",
+          flush=True)
+    try:
+        app.wait_closed()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.close()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="orbit-teleop", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -75,6 +105,16 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--robot", default="g1")
     bench.add_argument("--backends", nargs="*", default=None, help="QP back-ends to time (default: all installed)")
     bench.set_defaults(func=_cmd_bench)
+
+    serve = sub.add_parser("serve", help="start the browser app: the robot, its controller and simulation")
+    serve.add_argument("--robot", default="g1", help="a robot of robot_models/ (default g1)")
+    serve.add_argument("--scenario", default=None, help="start from a scenario file (paused, its target set)")
+    serve.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    serve.add_argument("--port", type=int, default=8080)
+    serve.add_argument("--speed", type=float, default=1.0, help="simulation time per wall-clock time")
+    serve.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a scenario key, e.g. --set dt=0.002 --set lambda=2")
+    serve.set_defaults(func=_cmd_serve)
 
     sub.add_parser("capsules", help="fit capsules to a robot's meshes and propose collision pairs "
                    "(orbit-teleop capsules --help)")

@@ -80,6 +80,11 @@ class CameraConfig:
         s = np.asarray(s, dtype=float).reshape(-1, 2)
         return np.column_stack([self.fx * s[:, 0] + self.cx, self.fy * s[:, 1] + self.cy])
 
+    def from_pixels(self, uv: np.ndarray) -> np.ndarray:
+        """Pixels (u right, v down) to normalized coordinates (N x 2)."""
+        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        return np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
+
     def in_image(self, s: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
         """Per point: inside the image, at least `margin_px` from its border."""
         uv = self.to_pixels(s)

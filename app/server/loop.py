@@ -141,8 +141,8 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop) -> No
         channel.write(snap)
         last_publish = time.perf_counter()
 
-    replies.put(cmd.Reply(STARTUP_ID, True, f"{session.robot.config.name} ready"))
     publish(True)
+    replies.put(cmd.Reply(STARTUP_ID, True, f"{session.robot.config.name} ready"))
     was_stepping = False
     try:
         while not stop.is_set():

@@ -399,11 +399,11 @@ class TeleopSession:
 
 def default_scenario(robot: str, overrides: list[str] | None = None) -> Scenario:
     """The interactive session without a scenario file: base-orientation mode, the paper's controller, default
-    settings, the board 1.5 m ahead of the camera; `overrides` as in `--set key=value`."""
+    settings, a 0.6 m board 1.5 m ahead of the camera; `overrides` as in `--set key=value`."""
     from app.config.scenario import apply_overrides, parse_scenario
 
     data = {"name": "interactive", "robot": robot, "mode": "base_orientation", "controller": "hierarchy",
-            "duration_s": 3600.0, "board": {"distance_m": 1.5, "size_m": 0.3}, "target": {"base_rpy_deg": [0, 0, 0]}}
+            "duration_s": 3600.0, "board": {"distance_m": 1.5, "size_m": 0.6}, "target": {"base_rpy_deg": [0, 0, 0]}}
     data = apply_overrides(data, overrides or [])
     try:
         return parse_scenario(data, source="--set", default_name="interactive")

@@ -1,0 +1,269 @@
+"""The viser app: starts the server loop in its own process, draws its latest snapshot at ~30 Hz, and turns
+browser input into commands.
+
+Threads here only read snapshots and send commands: the publisher (scene at `publish_hz`, status at 10 Hz,
+plots at `plot_hz`) and viser's own callback threads. A slow browser slows this process, never the loop.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import viser
+
+from app.config.robot import ROBOT_MODELS_DIR
+from app.model.frames import rotation_from_wxyz, wxyz_from_rotation
+from app.model.robot_model import RobotModel
+from app.server import commands as cmd
+from app.server.loop import LoopProcess, LoopSpec
+from app.server.snapshot import Snapshot
+from app.ui.camera_view import CameraLayer
+from app.ui.capsule_view import CapsuleLayer
+from app.ui.panel import ClientPanel
+from app.ui.robot_view import RobotView
+
+SCENARIOS_DIR = ROBOT_MODELS_DIR.parent / "scenarios"
+VIEWER_POSITION = np.array([2.0, -2.1, 1.1])
+
+
+def scenario_presets(robot: str, directory: Path = SCENARIOS_DIR) -> dict[str, str]:
+    """Scenario files for this robot, by name (read cheaply: only the `robot` key matters here)."""
+    from app.config.fields import read_toml
+
+    out = {}
+    for path in sorted(directory.glob("*.toml")):
+        try:
+            if read_toml(path).get("robot", "g1") == robot:
+                out[path.stem] = str(path)
+        except Exception:  # a broken file is reported when it is loaded, not here
+            out[path.stem] = str(path)
+    return out
+
+
+def _facing(position: np.ndarray, viewer: np.ndarray) -> np.ndarray:
+    """Rotation of an image panel at `position` seen upright from `viewer` (OpenCV axes: x right, y down)."""
+    z = position - viewer
+    z /= np.linalg.norm(z)
+    y = np.array([0.0, 0.0, -1.0]) - z * (-z[2])
+    y /= np.linalg.norm(y)
+    return np.column_stack([np.cross(y, z), y, z])
+
+
+class History:
+    """The plotted series over a sliding window of simulation time."""
+
+    def __init__(self, window_s: float, maxlen: int = 4000):
+        self.window_s = window_s
+        self.rows: deque[tuple[float, ...]] = deque(maxlen=maxlen)
+
+    def add(self, s: Snapshot) -> None:
+        if self.rows and s.t <= self.rows[-1][0]:
+            if s.t < self.rows[-1][0]:  # reset or a new scenario: time went back
+                self.rows.clear()
+            else:
+                return
+        self.rows.append((s.t, s.feature_error, np.degrees(s.orientation_error), s.momentum_norm,
+                          s.min_distance * 1e3 if np.isfinite(s.min_distance) else np.nan))
+        while self.rows and self.rows[0][0] < s.t - self.window_s:
+            self.rows.popleft()
+
+    def arrays(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        a = np.array(self.rows) if self.rows else np.zeros((0, 5))
+        return a[:, 0], {"feature_error": a[:, 1], "orientation_error_deg": a[:, 2], "momentum": a[:, 3],
+                         "min_distance_mm": a[:, 4]}
+
+
+class TeleopApp:
+    def __init__(self, spec: LoopSpec, host: str = "127.0.0.1", port: int = 8080, publish_hz: float = 30.0,
+                 plot_hz: float = 12.0, status_hz: float = 10.0, plot_window_s: float = 20.0):
+        self.loop = LoopProcess(spec).start()
+        try:
+            self._build(spec, host, port, publish_hz, plot_hz, status_hz, plot_window_s)
+        except BaseException:
+            self.loop.close()
+            raise
+
+    def _build(self, spec, host, port, publish_hz, plot_hz, status_hz, plot_window_s) -> None:
+        snap = self.loop.latest()
+        self.robot = RobotModel.load(spec.robot)
+        self.camera = self.robot.camera
+        self.presets = scenario_presets(spec.robot)
+        self.server = viser.ViserServer(host=host, port=port, label="Orbit Teleop", verbose=False)
+        self.port = self.server.get_port()
+        self.host = host
+        scene = self.server.scene
+        scene.set_up_direction("+z")
+        scene.add_grid("/grid", width=6.0, height=6.0, position=(0.0, 0.0, -1.2), cell_color=(200, 200, 210))
+        self.robot_view = RobotView(self.server, self.robot)
+        self.board = self._add_board(snap.board)
+        self.goal_frame = scene.add_frame("/goal", axes_length=0.35, axes_radius=0.008, origin_radius=0.02)
+        scene.add_label("/goal/label", "target", position=(0.0, 0.0, 0.38))
+        self.base_frame = scene.add_frame("/base", axes_length=0.2, axes_radius=0.012, origin_radius=0.0)
+        self.gizmo = scene.add_transform_controls("/gizmo", scale=0.45, disable_axes=True, disable_sliders=True,
+                                                  depth_test=False)
+        self.gizmo.on_update(self._gizmo_moved)
+        self.capsules = CapsuleLayer(self.server, snap.capsules)
+        panel_at = np.array([0.1, 1.25, 0.45])
+        self.camera_layer = CameraLayer(self.server, self.camera, panel_at, _facing(panel_at, VIEWER_POSITION),
+                                        self._markers_moved)
+        self.panels: dict[int, ClientPanel] = {}
+        self._panels_lock = threading.Lock()
+        self.history = History(plot_window_s)
+        self.published: deque[tuple[float, bool]] = deque(maxlen=10000)  # (wall time, robot moved), per frame
+        self.commands_received: deque[tuple[float, object]] = deque(maxlen=1000)
+        self._gizmo_dragging = False
+        self._shown_goal_rpy = None
+        self._closed = threading.Event()
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+        self._periods = (1.0 / publish_hz, 1.0 / plot_hz, 1.0 / status_hz)
+        self._publish_once(snap, detail=True)
+        self._thread = threading.Thread(target=self._publisher, name="viser-publisher", daemon=True)
+        self._thread.start()
+
+    # --- scene -----------------------------------------------------------------------------------------------
+    def _add_board(self, corners: np.ndarray):
+        faces = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
+        handle = self.server.scene.add_mesh_simple("/board", corners.astype(np.float32), faces,
+                                                   color=(235, 235, 225), side="double")
+        self.server.scene.add_label("/board_label", "target board", position=corners[0])
+        return handle
+
+    def _publish_once(self, snap: Snapshot, detail: bool) -> None:
+        q = snap.q
+        base_R = pin.Quaternion(q[3:7]).matrix()
+        goal_R = pin.rpy.rpyToMatrix(*snap.goal_rpy)
+        with self.server.atomic():
+            self.robot_view.update(q)
+            self.base_frame.position = q[:3]
+            self.base_frame.wxyz = wxyz_from_rotation(base_R)
+            self.goal_frame.position = q[:3]
+            self.goal_frame.wxyz = wxyz_from_rotation(goal_R)
+            if not self._gizmo_dragging:
+                if np.linalg.norm(self.gizmo.position - q[:3]) > 0.005:
+                    self.gizmo.position = q[:3]
+                if self._shown_goal_rpy is None or np.max(np.abs(snap.goal_rpy - self._shown_goal_rpy)) > 1e-9:
+                    self.gizmo.wxyz = wxyz_from_rotation(goal_R)
+                    self._shown_goal_rpy = snap.goal_rpy.copy()
+            if detail and snap.capsules is not None:
+                self.capsules.update(snap.capsules, snap.gains["d_s"], 0.15)
+            if not self.camera_layer.dragging:
+                self.camera_layer.show_goal(self.camera.to_pixels(snap.s_goal))
+        if not np.array_equal(snap.board, self._board_corners()):
+            self.board.vertices = snap.board.astype(np.float32)
+
+    def _board_corners(self) -> np.ndarray:
+        return np.asarray(self.board.vertices, dtype=float)
+
+    def _publisher(self) -> None:
+        publish_dt, plot_dt, status_dt = self._periods
+        last_seq, last_q = -1, None
+        next_plot = next_status = next_camera = 0.0
+        while not self._closed.is_set():
+            t0 = time.perf_counter()
+            try:
+                snap = self.loop.latest()
+                if snap is not None and snap.seq != last_seq:
+                    moved = last_q is not None and float(np.max(np.abs(snap.q - last_q))) > 1e-9
+                    self._publish_once(snap, detail=snap.capsules is not None)
+                    self.published.append((time.time(), moved))
+                    last_seq, last_q = snap.seq, snap.q
+                    self.history.add(snap)
+                now = time.perf_counter()
+                if snap is not None and now >= next_camera:
+                    self.camera_layer.update_view(self.robot_view.camera_pose(snap.q), snap.s, snap.s_visible,
+                                                  snap.s_goal)
+                    next_camera = now + 0.1
+                self._dispatch_replies()
+                with self._panels_lock:
+                    panels = list(self.panels.items())
+                if snap is not None and now >= next_status:
+                    for cid, panel in panels:
+                        panel.expire_edits()
+                        panel.sync(snap, str(cid))
+                        panel.show_status(snap)
+                    next_status = now + status_dt
+                if now >= next_plot:
+                    t, series = self.history.arrays()
+                    for _, panel in panels:
+                        panel.show_plots(t, series)
+                    next_plot = now + plot_dt
+            except Exception as e:  # a drawing error must not end the publisher; it is shown, then retried
+                print(f"orbit-teleop: publisher: {type(e).__name__}: {e}", flush=True)
+                time.sleep(0.5)
+            if not self.loop.alive:
+                print("orbit-teleop: the loop process has exited", flush=True)
+                self._closed.set()
+            time.sleep(max(0.0, publish_dt - (time.perf_counter() - t0)))
+
+    def _dispatch_replies(self) -> None:
+        for reply in self.loop.replies():
+            if reply.ok or not reply.sender:
+                continue
+            with self._panels_lock:
+                panel = self.panels.get(int(reply.sender)) if reply.sender.isdigit() else None
+            if panel is not None:
+                panel.notify("Refused", reply.message)
+                panel.force_sync = True
+
+    # --- clients ---------------------------------------------------------------------------------------------
+    def _connect(self, client: viser.ClientHandle) -> None:
+        client.camera.position = VIEWER_POSITION
+        client.camera.look_at = (0.0, 0.3, 0.1)
+        panel = ClientPanel(client, self.send, self.presets, 4, self.camera, self.capsules.set_visible)
+        with self._panels_lock:
+            self.panels[client.client_id] = panel
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        with self._panels_lock:
+            self.panels.pop(client.client_id, None)
+        self.loop.send(cmd.ClientGone(), sender=str(client.client_id))
+
+    def send(self, command, client: viser.ClientHandle) -> None:
+        self.commands_received.append((time.time(), command))
+        self.loop.send(command, sender=str(client.client_id))
+
+    def _gizmo_moved(self, event) -> None:
+        if event.client is None:
+            return
+        self._gizmo_dragging = event.phase != "end"
+        R = rotation_from_wxyz(self.gizmo.wxyz)
+        self.send(cmd.SetOrientationTarget(tuple(pin.rpy.matrixToRpy(R))), event.client)
+        if event.phase == "end":
+            self._shown_goal_rpy = None  # snap the gizmo to the loop's goal (it may have been refused)
+
+    def _markers_moved(self, client_id: int, goal_px: np.ndarray, phase: str) -> None:
+        client = self.server.get_clients().get(client_id)
+        if client is None:
+            return
+        self.camera_layer.show_goal(goal_px)
+        self.send(cmd.SetFeatureTarget(self.camera.from_pixels(goal_px)), client)
+
+    # --- lifetime --------------------------------------------------------------------------------------------
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    def first_motion_after(self, t_wall: float) -> float | None:
+        """Wall time of the first published frame after `t_wall` in which the robot moved."""
+        for t, moved in list(self.published):
+            if t > t_wall and moved:
+                return t
+        return None
+
+    def wait_closed(self) -> None:
+        while not self._closed.wait(0.5):
+            pass
+
+    def close(self) -> None:
+        self._closed.set()
+        if hasattr(self, "_thread"):
+            self._thread.join(2.0)
+        if hasattr(self, "server"):
+            self.server.stop()
+        self.loop.close()

@@ -1,0 +1,247 @@
+"""The app in a real browser: Debian Chromium (never a downloaded one) driven by Playwright.
+
+The app runs in this process (its loop in its own process, as in `orbit-teleop serve`); the browser talks to it
+over its websocket like any user's. Screenshots and the measured latency go to test-artifacts/browser/.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from playwright.sync_api import expect
+
+from app.model.frames import rotation_from_wxyz
+from app.server.loop import LoopSpec
+
+ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts" / "browser"
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                  "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+VIEWPORT = {"width": 1200, "height": 780}
+
+
+def chromium_path() -> str:
+    path = os.environ.get("ORBIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+    if not Path(path).exists():
+        pytest.fail(f"Debian chromium not found ({path}): the browser tests need it. Install it with "
+                    "`apt-get install chromium` (.ci/run does) or set ORBIT_CHROMIUM.", pytrace=False)
+    return path
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def app():
+    from app.ui.app import TeleopApp
+
+    teleop = TeleopApp(LoopSpec(robot="g1", speed=1.0), port=free_port())
+    yield teleop
+    teleop.close()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    exe = chromium_path()
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=exe, args=CHROMIUM_FLAGS,
+                              headless=True)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def page(app, browser):
+    """The operator's page: every request that leaves this machine is blocked and recorded."""
+    context = browser.new_context(viewport=VIEWPORT)
+    external: list[str] = []
+
+    def guard(route):
+        host = route.request.url.split("/")[2].split(":")[0] if "://" in route.request.url else ""
+        if host in ("127.0.0.1", "localhost", ""):
+            route.continue_()
+        else:
+            external.append(route.request.url)
+            route.abort()
+
+    context.route("**/*", guard)
+    pg = context.new_page()
+    pg.external_requests = external
+    pg.goto(app.url)
+    pg.get_by_role("button", name="Take control").wait_for(timeout=60_000)
+    yield pg
+    context.close()
+
+
+def field(page, label: str):
+    """viser labels are not linked to their inputs: find the row by its label, then its input."""
+    return page.locator("div.mantine-Flex-root", has=page.locator("label", has_text=label)).locator("input").first
+
+
+def status(page, label: str) -> str:
+    return field(page, label).input_value()
+
+
+def wait_status(page, label: str, predicate, timeout: float = 30.0) -> str:
+    deadline = time.monotonic() + timeout
+    value = ""
+    while time.monotonic() < deadline:
+        value = status(page, label)
+        try:
+            if predicate(value):
+                return value
+        except ValueError:
+            pass
+        time.sleep(0.1)
+    raise AssertionError(f"{label!r} is {value!r} after {timeout} s")
+
+
+def wait_until(predicate, timeout: float = 30.0, what: str = "condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"{what} not met within {timeout} s")
+
+
+def notifications(page) -> list[str]:
+    return page.locator(".mantine-Notification-root").all_inner_texts()
+
+
+def screen_position(app, page, p_world: np.ndarray, client_index: int = 0) -> tuple[float, float]:
+    """Where a world point appears in the page, through that client's viser camera (OpenCV axes)."""
+    clients = sorted(app.server.get_clients().items())
+    cam = clients[client_index][1].camera
+    p_c = rotation_from_wxyz(cam.wxyz).T @ (np.asarray(p_world) - np.asarray(cam.position))
+    box = page.locator("canvas").first.bounding_box()
+    f = 0.5 * box["height"] / np.tan(0.5 * cam.fov)
+    return box["x"] + 0.5 * box["width"] + f * p_c[0] / p_c[2], box["y"] + 0.5 * box["height"] + f * p_c[1] / p_c[2]
+
+
+def take_control(app, page) -> None:
+    if app.loop.latest().operator == "":
+        page.get_by_role("button", name="Take control").click()
+        wait_until(lambda: app.loop.latest().operator != "", what="taking control")
+    expect(page.get_by_role("button", name="Start")).to_be_enabled(timeout=5000)
+
+
+def test_page_loads_offline(app, page):
+    assert page.get_by_role("button", name="Take control").is_enabled()
+    assert page.locator("canvas").count() >= 1
+    assert status(page, "Run state") == "paused"
+    assert page.external_requests == [], page.external_requests
+    page.screenshot(path=str(ARTIFACTS / "01_loaded.png"))
+
+
+def test_target_yaw_then_start_converges_and_latency(app, page):
+    take_control(app, page)
+    page.get_by_role("button", name="Start").click()
+    wait_status(page, "Run state", lambda v: v.startswith("running"))
+    time.sleep(0.5)
+    assert not any(moved for _, moved in list(app.published)[-10:]), "at rest at q_d, nothing moves before a target"
+
+    yaw = field(page, "Target yaw (deg)")
+    t0 = page.evaluate("Date.now() / 1000")
+    yaw.fill("30")
+    t_motion = wait_until(lambda: app.first_motion_after(t0), timeout=10, what="the robot moving")
+    t_command = next(t for t, c in list(app.commands_received) if t > t0)
+    latency = {"target_to_first_moving_frame_ms": 1e3 * (t_motion - t0),
+               "target_to_command_received_ms": 1e3 * (t_command - t0)}
+    (ARTIFACTS / "latency.json").write_text(json.dumps(latency, indent=2) + "\n")
+    assert 0.0 < latency["target_to_first_moving_frame_ms"] < 1000.0, latency
+
+    wait_status(page, "Orientation error (deg)", lambda v: float(v) < 1.0, timeout=60)
+    s = app.loop.latest()
+    assert np.degrees(s.goal_rpy[2]) == pytest.approx(30.0)
+    assert s.min_distance >= s.gains["d_s"] - 1e-3
+    page.screenshot(path=str(ARTIFACTS / "02_yaw_30.png"))
+
+
+def test_nan_in_a_target_field_is_refused(app, page):
+    before = app.loop.latest().goal_rpy.copy()
+    yaw = field(page, "Target yaw (deg)")
+    yaw.fill("nan")
+    wait_until(lambda: any("Target yaw (deg)" in n and "not a finite number" in n for n in notifications(page)),
+               timeout=10, what="a refusal notification")
+    wait_until(lambda: yaw.input_value() == "30", timeout=5, what="the field back to its last valid value")
+    np.testing.assert_array_equal(app.loop.latest().goal_rpy, before)
+    pitch = field(page, "Target pitch (deg)")
+    pitch.fill("1e999")
+    wait_until(lambda: any("Target pitch (deg)" in n for n in notifications(page)), timeout=10,
+               what="refusing an infinite pitch")
+    np.testing.assert_array_equal(app.loop.latest().goal_rpy, before)
+
+
+def test_second_browser_is_read_only(app, browser, page):
+    context = browser.new_context(viewport=VIEWPORT)
+    other = context.new_page()
+    other.goto(app.url)
+    other.get_by_role("button", name="Take control").wait_for(timeout=60_000)
+    wait_until(lambda: other.locator("text=Read-only").count() > 0, timeout=10, what="the watcher told it is read-only")
+    expect(other.get_by_role("button", name="Take control")).to_be_disabled(timeout=5000)
+    for name in ("Start", "Pause", "Stop", "Reset", "Step"):
+        expect(other.get_by_role("button", name=name)).to_be_disabled()
+    expect(field(other, "Target yaw (deg)")).to_be_disabled()
+    assert status(other, "Orientation error (deg)") != ""
+    operator = app.loop.latest().operator
+    other.screenshot(path=str(ARTIFACTS / "03_read_only.png"))
+    context.close()
+    time.sleep(0.5)
+    s = app.loop.latest()
+    assert s.operator == operator and s.run_state == "running", "a watcher leaving changes nothing"
+
+
+def test_drag_a_feature_marker_and_servo(app, page):
+    take_control(app, page)
+    if app.loop.latest().run_state != "running":
+        page.get_by_role("button", name="Start").click()
+    mode = field(page, "Mode")
+    mode.click()
+    page.get_by_role("option", name="Visual servoing").click()
+    wait_until(lambda: app.loop.latest().mode == "visual_servoing", timeout=10, what="visual servoing mode")
+    start_goal = app.loop.latest().s_goal.copy()
+    layer = app.camera_layer
+    marker = layer.markers[0]
+    p_world = layer.panel_t + layer.panel_R @ np.asarray(marker.position)
+    u, v = screen_position(app, page, p_world)
+    page.keyboard.down("Shift")
+    page.mouse.move(u, v)
+    page.mouse.down()
+    for k in range(1, 11):
+        page.mouse.move(u + 1.0 * k, v + 0.5 * k)
+        time.sleep(0.05)
+    page.mouse.up()
+    page.keyboard.up("Shift")
+    def goal_moved():
+        snap = app.loop.latest()
+        return snap if np.max(np.abs(snap.s_goal - start_goal)) > 0.01 else None
+
+    wait_until(goal_moved, timeout=10, what="the dragged goal reaching the loop")
+    time.sleep(0.5)
+    s = app.loop.latest()
+    shift = s.s_goal - start_goal
+    np.testing.assert_allclose(shift, np.tile(shift[0], (4, 1)), atol=1e-9, err_msg="Shift moves the whole pattern")
+    assert np.all(app.camera.in_image(s.s_goal, 9.9))
+    initial = float(np.linalg.norm(shift))  # the error the drag opened (at the drag's start the robot was on goal)
+    # A shifted pattern is not exactly a view the floating robot can take (its camera cannot translate freely
+    # about the fixed CoM): the error falls to a few per cent of the shift, then crawls.
+    print("drag shift", shift[0], "initial error", initial)
+    wait_status(page, "Feature error", lambda v: float(v) < 0.3 * initial, timeout=60)
+    s = app.loop.latest()
+    assert s.min_distance >= s.gains["d_s"] - 1e-3
+    page.screenshot(path=str(ARTIFACTS / "04_servoing.png"))
