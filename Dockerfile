@@ -6,5 +6,6 @@ COPY . .
 RUN make .venv/.installed
 ENV PATH=/opt/orbit-teleop/.venv/bin:$PATH
 EXPOSE 8080
-# The browser app (`serve`) comes with the UI; until then the container runs the default scenario headless.
-CMD ["orbit-teleop", "run", "scenarios/g1_yaw_90.toml", "--out", "/tmp/run"]
+# Inside a container the app must listen on every interface to be reachable through the published port;
+# `serve` warns that anyone who can reach it can drive the robot. Run: docker run -p 8080:8080 orbit-teleop
+CMD ["orbit-teleop", "serve", "--host", "0.0.0.0", "--port", "8080"]

@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench capsules clean
+.PHONY: run scenario test lint bench capsules clean
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,8 +13,14 @@ $(STAMP): requirements.lock pyproject.toml
 	$(BIN)/python -m pip install --quiet --no-deps -e .
 	touch $(STAMP)
 
+# The browser app on the default robot: open the address it prints.
 run: $(STAMP)
-	$(BIN)/orbit-teleop run scenarios/g1_yaw_90.toml --out runs/g1_yaw_90
+	$(BIN)/orbit-teleop serve
+
+# A scenario headless: make scenario SCENARIO=scenarios/g1_pitch_90.toml
+SCENARIO ?= scenarios/g1_yaw_90.toml
+scenario: $(STAMP)
+	$(BIN)/orbit-teleop run $(SCENARIO) --out runs/$(basename $(notdir $(SCENARIO)))
 
 test: $(STAMP)
 	$(BIN)/ruff check app tests
@@ -22,6 +28,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/orbit-teleop bench
+	$(BIN)/orbit-teleop bench --loop
 
 # Refit the capsule model of a robot: make capsules ROBOT=g1 (review the diff, then commit it).
 ROBOT ?= g1

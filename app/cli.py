@@ -49,6 +49,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.loop:
+        from app.bench_loop import run_loop_benchmark
+        from app.config.fields import check_float
+        from app.config.robot import load_robot_config
+
+        load_robot_config(args.robot)
+        seconds = check_float("--seconds", args.seconds, minimum=2.0, maximum=600.0)
+        report = run_loop_benchmark(seconds=seconds, robot=args.robot, browser=not args.no_browser)
+        if args.json:
+            print(json.dumps(report, indent=2))
+        return 0
     from app.bench import run_benchmark
 
     report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends)
@@ -104,6 +115,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--steps", type=int, default=1500, help="control steps per measurement (>= 1000)")
     bench.add_argument("--robot", default="g1")
     bench.add_argument("--backends", nargs="*", default=None, help="QP back-ends to time (default: all installed)")
+    bench.add_argument("--loop", action="store_true",
+                       help="time the server loop's period instead (100 and 500 Hz, without and with a browser)")
+    bench.add_argument("--seconds", type=float, default=10.0, help="with --loop: measured seconds per run")
+    bench.add_argument("--no-browser", action="store_true", help="with --loop: skip the runs with a browser")
     bench.set_defaults(func=_cmd_bench)
 
     serve = sub.add_parser("serve", help="start the browser app: the robot, its controller and simulation")

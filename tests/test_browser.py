@@ -7,8 +7,6 @@ over its websocket like any user's. Screenshots and the measured latency go to t
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import socket
 import time
 from pathlib import Path
@@ -19,20 +17,10 @@ from playwright.sync_api import expect
 
 from app.model.frames import rotation_from_wxyz
 from app.server.loop import LoopSpec
+from app.tools.browser import NoBrowser, chromium_path, launch
 
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts" / "browser"
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                  "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 VIEWPORT = {"width": 1200, "height": 780}
-
-
-def chromium_path() -> str:
-    path = os.environ.get("ORBIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-    if not Path(path).exists():
-        pytest.fail(f"Debian chromium not found ({path}): the browser tests need it. Install it with "
-                    "`apt-get install chromium` (.ci/run does) or set ORBIT_CHROMIUM.", pytrace=False)
-    return path
 
 
 def free_port() -> int:
@@ -54,11 +42,13 @@ def app():
 def browser():
     from playwright.sync_api import sync_playwright
 
-    exe = chromium_path()
+    try:
+        chromium_path()
+    except NoBrowser as e:
+        pytest.fail(str(e), pytrace=False)
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=exe, args=CHROMIUM_FLAGS,
-                              headless=True)
+        b = launch(p)
         yield b
         b.close()
 

@@ -13,6 +13,7 @@ falls more than `max_lag_periods` behind it drops the debt instead of bursting t
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import queue
 import threading
 import time
@@ -43,6 +44,7 @@ class LoopSpec:
     publish_hz: float = 100.0  # full snapshots at most this often (also after every command)
     timing_window: int = 1000  # periods kept for the statistics
     max_lag_periods: int = 5
+    raise_priority: bool = True
 
     def build_session(self):
         from app.config.scenario import load_scenario
@@ -67,7 +69,7 @@ class _Pacer:
     def __init__(self, dt: float, speed: float, window: int, max_lag: int):
         self.dt, self.speed, self.max_lag = dt, speed, max_lag
         self.periods: deque[float] = deque(maxlen=window)
-        self.overruns = 0
+        self.late: deque[bool] = deque(maxlen=window)
         self.due = time.perf_counter()
         self._last_start: float | None = None
         self._sim_wall: deque[tuple[float, float]] = deque(maxlen=window)
@@ -89,8 +91,7 @@ class _Pacer:
     def started_step(self, now: float, sim_t: float) -> None:
         if self._last_start is not None:
             self.periods.append(now - self._last_start)
-        if now - self.due > self.period:
-            self.overruns += 1
+        self.late.append(now - self.due > self.period)
         self._last_start = now
         self._sim_wall.append((now, sim_t))
         self.due += self.period
@@ -106,16 +107,27 @@ class _Pacer:
         return LoopTiming(rate_hz=rate_hz, speed=self.speed,
                           period_ms_median=float(np.median(p)) if len(p) else 0.0,
                           period_ms_p99=float(np.percentile(p, 99)) if len(p) else 0.0,
-                          overruns=self.overruns, real_time_factor=rtf)
+                          overruns=int(sum(self.late)), real_time_factor=rtf)
 
     def reset_stats(self) -> None:
         self.periods.clear()
-        self.overruns = 0
+        self.late.clear()
+
+
+def _raise_priority(niceness: int = -10) -> str:
+    """The loop shares the machine with the UI and maybe a software-rendering browser: ask the scheduler to
+    prefer it (needs CAP_SYS_NICE; without it the loop runs at normal priority, and says so)."""
+    try:
+        os.nice(niceness)
+    except OSError:
+        return "normal"
+    return f"nice {os.nice(0)}"
 
 
 def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop) -> None:
     """The child process: build the session, then step, apply commands and publish until told to stop."""
     channel = LatestValue(channel_name, create=False)
+    priority = _raise_priority() if spec.raise_priority else "normal"
     try:
         session = spec.build_session()
     except ConfigError as e:
@@ -137,6 +149,7 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop) -> No
         seq += 1
         snap: Snapshot = session.snapshot(detail=detail_due)
         snap.timing = pacer.timing(1.0 / session.settings.dt)
+        snap.timing.priority = priority
         snap.seq, snap.wall_time, snap.last_command_id = seq, time.time(), last_id
         channel.write(snap)
         last_publish = time.perf_counter()

@@ -35,8 +35,9 @@ class LoopTiming:
     speed: float = 1.0
     period_ms_median: float = 0.0
     period_ms_p99: float = 0.0
-    overruns: int = 0  # steps that started later than one period after they were due
+    overruns: int = 0  # steps in the window that started more than one period after they were due
     real_time_factor: float = 0.0  # simulation time per wall-clock time while running
+    priority: str = "normal"  # the loop process's scheduling priority
 
 
 @dataclass

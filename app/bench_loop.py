@@ -1,0 +1,74 @@
+"""`orbit-teleop bench --loop`: the server loop's period under the whole app, on this machine, in one run.
+
+For each rate (100 Hz and 500 Hz) the full app runs (loop process + viser publisher), the robot turns toward a
+45 deg yaw target, and the loop reports its own period statistics over the measurement window: first with no
+browser, then with one headless Debian Chromium rendering the page. The aim is p99 within 1.5 dt at 100 Hz.
+"""
+
+from __future__ import annotations
+
+import socket
+import sys
+import time
+
+import numpy as np
+
+from app.server import commands as cmd
+from app.server.loop import LoopSpec
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _measure(rate_hz: float, browser: bool, seconds: float, robot: str, log) -> dict:
+    from app.ui.app import TeleopApp
+
+    dt = 1.0 / rate_hz
+    window = int(seconds * rate_hz)
+    app = TeleopApp(LoopSpec(robot=robot, overrides=(f"dt={dt}",), timing_window=window), port=_free_port())
+    pw = chromium = None
+    try:
+        if browser:
+            from playwright.sync_api import sync_playwright
+
+            from app.tools.browser import launch
+
+            pw = sync_playwright().start()
+            chromium = launch(pw)
+            page = chromium.new_page(viewport={"width": 1200, "height": 780})
+            page.goto(app.url)
+            page.get_by_role("button", name="Take control").wait_for(timeout=60_000)
+        loop = app.loop
+        loop.request(cmd.SetOrientationTarget((0.0, 0.0, np.radians(45.0))))
+        loop.request(cmd.Start())
+        time.sleep(1.0 + seconds)  # the statistics window holds the last `seconds`: the warm-up second drops out
+        s = loop.latest()
+        t = s.timing
+        out = {"rate_hz": rate_hz, "browser": browser, "dt_ms": 1e3 * dt,
+               "period_ms_median": t.period_ms_median, "period_ms_p99": t.period_ms_p99,
+               "p99_over_dt": t.period_ms_p99 / (1e3 * dt), "overruns": t.overruns,
+               "steps": s.steps, "real_time_factor": t.real_time_factor, "step_ms_last": s.step_ms,
+               "loop_priority": t.priority}
+        log(f"bench loop: {rate_hz:.0f} Hz, {'one browser' if browser else 'no browser'}: period median "
+            f"{t.period_ms_median:.2f} ms, p99 {t.period_ms_p99:.2f} ms ({out['p99_over_dt']:.2f} dt), "
+            f"{t.overruns} overruns")
+        return out
+    finally:
+        if chromium is not None:
+            chromium.close()
+        if pw is not None:
+            pw.stop()
+        app.close()
+
+
+def run_loop_benchmark(seconds: float = 10.0, robot: str = "g1", rates=(100.0, 500.0), browser: bool = True,
+                       log=None) -> dict:
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    runs = []
+    for rate in rates:
+        for with_browser in ((False, True) if browser else (False,)):
+            runs.append(_measure(rate, with_browser, seconds, robot, log))
+    return {"loop": runs, "seconds_per_run": seconds}
