@@ -327,13 +327,12 @@ class TeleopSession:
             return
         if e0 - err < 0.02 * e0:
             active = self.controller.active_constraints()
-            kinds = {a.split(":", 1)[0] for a in active}
-            if "position" in kinds:
-                self.stalled = "stalled at joint limits: " + ", ".join(
-                    a.split(":", 1)[1] for a in active if a.startswith("position:"))
-            elif "collision" in kinds:
-                self.stalled = "stalled at the collision margin: " + ", ".join(
-                    a.split(":", 1)[1] for a in active if a.startswith("collision:"))
+            limits = [a.split(":", 1)[1] for a in active if a.startswith("position:")]
+            pairs = [a.split(":", 1)[1] for a in active if a.startswith("collision:")]
+            if limits:
+                self.stalled = "stalled at joint limits: " + _first(limits)
+            elif pairs:
+                self.stalled = "stalled at the collision margin: " + _first(pairs)
             else:
                 self.stalled = "stalled: no progress toward the target"
         else:
@@ -395,6 +394,10 @@ class TeleopSession:
             board=self.world.corners.copy(),
             capsules=self.capsule_view() if detail else None,
         )
+
+
+def _first(names: list[str], n: int = 4) -> str:
+    return ", ".join(names[:n]) + (f" and {len(names) - n} more" if len(names) > n else "")
 
 
 def default_scenario(robot: str, overrides: list[str] | None = None) -> Scenario:

@@ -1,0 +1,139 @@
+"""The session the loop steps, driven directly (no process, no clock): rate-limited targets, Stop within the
+limits, stall reporting, scenario timelines; and the UI's pure helpers (marker edits, number entry)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from app.config.errors import ConfigError
+from app.server import commands as cmd
+from app.server.session import TeleopSession, default_scenario
+from app.ui.camera_view import clamp_to_image, pattern_edit
+from app.ui.panel import NUMBER_PREFIX, _text
+
+DEG = np.pi / 180.0
+
+
+@pytest.fixture(scope="module")
+def session(g1):
+    return TeleopSession(default_scenario("g1"), robot=g1)
+
+
+def run(session, steps):
+    vs = []
+    for _ in range(steps):
+        session.advance()
+        vs.append(session.v.copy())
+    return np.array(vs)
+
+
+def test_a_goal_jump_becomes_a_ramp_within_the_limits(session):
+    session.apply(cmd.Reset())
+    session.apply(cmd.SetOrientationTarget((0.0, 0.0, 90 * DEG)))
+    session.apply(cmd.Start())
+    dt, rate = session.settings.dt, session.limits.max_orientation_rate
+    R_prev = session.R_cmd.copy()
+    steps = []
+    vs = []
+    for _ in range(400):
+        session.advance()
+        steps.append(np.linalg.norm(pin.log3(R_prev.T @ session.R_cmd)))
+        R_prev = session.R_cmd.copy()
+        vs.append(session.v.copy())
+    assert max(steps) <= rate * dt + 1e-12
+    assert steps[0] == pytest.approx(rate * dt), "the ramp starts at once"
+    lim = session.robot.limits
+    v = np.array(vs)[:, 6:]
+    acc = np.abs(np.diff(v, axis=0)) / dt
+    assert np.all(np.abs(v) <= lim.v_max + 1e-9)
+    assert np.all(acc <= lim.a_max + 1e-6)
+
+
+def test_stop_brakes_within_a_max_then_waits(session):
+    session.apply(cmd.Reset())
+    session.apply(cmd.SetOrientationTarget((0.0, 0.0, 90 * DEG)))
+    session.apply(cmd.Start())
+    run(session, 150)
+    assert np.max(np.abs(session.v[6:])) > 0.05
+    assert session.apply(cmd.Stop()) == "stopping"
+    v0 = session.v.copy()
+    vs = run(session, 300)
+    assert session.run_state == "paused" and session.at_rest()
+    v = np.vstack([v0, vs])[:, 6:]
+    acc = np.abs(np.diff(v, axis=0)) / session.settings.dt
+    assert np.all(acc <= session.robot.limits.a_max + 1e-6)
+    assert session.orientation_error() < 1e-9, "the goal is seeded where the robot stopped"
+    t = session.t
+    run(session, 10)
+    assert session.t == t, "paused after a Stop: time does not advance"
+
+
+def test_an_unreachable_pitch_says_stalled_at_joint_limits(session):
+    session.apply(cmd.Reset())
+    session.apply(cmd.SetOrientationTarget((0.0, 170 * DEG, 0.0)))
+    session.apply(cmd.Start())
+    run(session, 1200)
+    assert session.orientation_error() > 10 * DEG
+    assert session.stalled.startswith("stalled at joint limits: "), session.stalled
+    assert session.snapshot().stalled == session.stalled
+    session.apply(cmd.SetOrientationTarget((0.0, 0.0, 0.0)))
+    assert session.stalled == "", "a new goal clears the stall"
+
+
+def test_a_scenario_timeline_changes_the_goal_on_time(session, tmp_path):
+    path = tmp_path / "steps.toml"
+    path.write_text('robot = "g1"\nmode = "base_orientation"\nduration_s = 3.0\n[target]\nbase_rpy_deg = [0, 0, 10]\n'
+                    '[[changes]]\nat_s = 0.5\nbase_rpy_deg = [0, 0, -10]\n')
+    session.apply(cmd.LoadScenario(str(path)))
+    assert np.degrees(session.snapshot().goal_rpy[2]) == pytest.approx(10.0)
+    session.apply(cmd.Start())
+    run(session, 49)
+    assert np.degrees(pin.rpy.matrixToRpy(session.R_goal)[2]) == pytest.approx(10.0)
+    run(session, 2)
+    assert np.degrees(pin.rpy.matrixToRpy(session.R_goal)[2]) == pytest.approx(-10.0)
+    session.apply(cmd.LoadScenario("scenarios/g1_yaw_90.toml"))
+
+
+def test_commands_name_what_is_wrong(session, tmp_path):
+    session.apply(cmd.Start())
+    with pytest.raises(ConfigError, match="Step"):
+        session.apply(cmd.Step(1))
+    session.apply(cmd.Pause())
+    with pytest.raises(ConfigError, match="desired features"):
+        session.apply(cmd.SetFeatureTarget(np.full((4, 2), 3.0)))  # far outside the image
+    with pytest.raises(ConfigError, match="desired features"):
+        session.apply(cmd.SetFeatureTarget(np.zeros((3, 2))))
+    talos = tmp_path / "talos.toml"
+    talos.write_text('robot = "talos"\nmode = "base_orientation"\nduration_s = 1.0\n'
+                     '[target]\nbase_rpy_deg = [0, 0, 1]\n')
+    with pytest.raises(ConfigError, match="talos"):
+        session.apply(cmd.LoadScenario(str(talos)))
+    assert session.robot.config.name == "g1"
+
+
+def test_marker_edits_keep_the_pattern_in_the_image(g1):
+    cam = g1.camera
+    start = np.array([[100.0, 80.0], [200.0, 80.0], [200.0, 160.0], [100.0, 160.0]])
+    one = pattern_edit(start, 2, start[2], start[2] + (5.0, -3.0), None)
+    np.testing.assert_allclose(one - start, [[0, 0], [0, 0], [5, -3], [0, 0]])
+    moved = pattern_edit(start, 0, start[0], start[0] + (7.0, 2.0), "shift")
+    np.testing.assert_allclose(moved - start, np.tile([7.0, 2.0], (4, 1)))
+    c = start.mean(axis=0)
+    turned = pattern_edit(start, 1, start[1], c + np.array([[0, -1], [1, 0]]) @ (start[1] - c), "cmd/ctrl")
+    np.testing.assert_allclose(np.linalg.norm(turned - c, axis=1), np.linalg.norm(start - c, axis=1))
+    np.testing.assert_allclose(turned.mean(axis=0), c)
+    scaled = pattern_edit(start, 1, start[1], c + 1.5 * (start[1] - c), "alt")
+    np.testing.assert_allclose(scaled - c, 1.5 * (start - c))
+    out = clamp_to_image(start + np.array([500.0, -500.0]), cam, 10.0)
+    assert np.all(cam.in_image(cam.from_pixels(out), 9.999))
+    np.testing.assert_allclose(cam.to_pixels(cam.from_pixels(start)), start)
+
+
+def test_number_entry_helpers():
+    for partial in ("", "-", "+", ".", "-.", "1.", "1e", "1e-", "2.5E+"):
+        assert NUMBER_PREFIX.match(partial), partial
+    for garbage in ("nan", "n", "inf", "1x", "--1", "1e5e"):
+        assert not NUMBER_PREFIX.match(garbage), garbage
+    assert _text(-0.00001, 4) == "0" and _text(30.0, 4) == "30" and _text(0.125, 2) == "0.12"
