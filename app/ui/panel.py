@@ -64,6 +64,9 @@ class ClientPanel:
         self.controller.on_update(lambda e: self._user(e) and send(
             cmd.SetController(_inverse(CONTROLLER_LABELS)[self.controller.value]), client))
 
+        with gui.add_folder("Status"):
+            self.status = {name: gui.add_text(name, "", disabled=True) for name in STATUS_FIELDS}
+            self.stall = gui.add_markdown("")
         with gui.add_folder("Target orientation (world)"):
             self.rpy = [gui.add_text(f"Target {a} (deg)", "0") for a in ("roll", "pitch", "yaw")]
         for h in self.rpy:
@@ -74,7 +77,7 @@ class ClientPanel:
         for u, v in self.points:
             u.on_update(self._points_changed)
             v.on_update(self._points_changed)
-        with gui.add_folder("Gains"):
+        with gui.add_folder("Gains", expand_by_default=False):
             self.gains = {"lambda": gui.add_text("lambda", "1"), "k_posture": gui.add_text("k_posture", "1"),
                           "d_s": gui.add_text("d_s (m)", "0.03")}
             self.speed = gui.add_text("Speed (x real time)", "1")
@@ -90,9 +93,6 @@ class ClientPanel:
         self.show_capsules = gui.add_checkbox("Show capsules", True)
         self.show_capsules.on_update(lambda e: self._user(e) and on_capsules(self.show_capsules.value))
 
-        with gui.add_folder("Status"):
-            self.status = {name: gui.add_text(name, "", disabled=True) for name in STATUS_FIELDS}
-            self.stall = gui.add_markdown("")
         with gui.add_folder("Plots"):
             self.plots = {}
             for key, title in PLOTS:
