@@ -120,12 +120,14 @@ class HierarchicalController:
 
     def _checked_q(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=float)
-        if q.shape != (self.robot.nq,) or not np.all(np.isfinite(q)):
+        if q.shape != (self.robot.nq,) or not np.isfinite(q).all():
             raise ConfigError("q", f"configuration must be {self.robot.nq} finite numbers")
         return q
 
     # --- the control step -----------------------------------------------------------------------------------
-    def step(self, q: np.ndarray, features: FeatureMeasurement | None = None) -> StepResult:
+    def step(self, q: np.ndarray, features: FeatureMeasurement | None = None, hold: bool = False) -> StepResult:
+        """One control step at `q`. `hold` replaces the primary task by coming to rest (an operator's Stop),
+        under the same constraints."""
         clock = time.perf_counter
         t0 = clock()
         state = self.state
@@ -136,11 +138,13 @@ class HierarchicalController:
         t2 = clock()
         lb, ub, lb_acc, ub_acc = self.limits.bounds(state, self.v_prev)
         A, b = self.momentum.rows(state)
-        hold = False
-        if self.mode == "base_orientation":
+        lost = False
+        if hold:
+            task1 = self.hold.rows(state)
+        elif self.mode == "base_orientation":
             task1 = self.orientation.rows(state)
         elif features is None or not features.all_visible or self.visual.s_d is None:
-            hold = True
+            hold = lost = True
             task1 = self.hold.rows(state)
         else:
             task1 = self.visual.rows(state, features)
@@ -160,7 +164,9 @@ class HierarchicalController:
         self.v_prev = v.copy()
         self._last = (v, res, coll, lb_acc.copy(), ub_acc.copy())
         error = task1.error
-        if hold and self.mode == "visual_servoing" and features is not None and self.visual.s_d is not None:
+        if hold and self.mode == "base_orientation":
+            error = self.orientation.rows(state).error
+        elif hold and features is not None and self.visual.s_d is not None:
             error = float(np.linalg.norm(features.s - self.visual.s_d))
         return StepResult(
             v=v,
@@ -169,7 +175,7 @@ class HierarchicalController:
             momentum_residual=float(np.linalg.norm(A @ v)),
             min_distance=coll.min_distance,
             relaxed=tuple(res.relaxed),
-            features_visible=not hold,
+            features_visible=not lost,
             level2_failed=not res.level2_ok and not res.failed,
             timing={"kinematics": t1 - t0, "collision": t2 - t1, "tasks": t3 - t2, "qp": t4 - t3},
         )

@@ -75,7 +75,7 @@ class HierarchyResult:
     h: np.ndarray | None = None  # damper right-hand sides in force at the solution
 
 
-@dataclass
+@dataclass(slots=True)
 class _Reduced:
     """The hard constraints in the joint velocities: box `lb <= x <= ub`, fixed rows `F x <= f` (base bounds),
     acceleration rows `x <= ua`, `-x <= -la`, and damper rows `D x <= d`."""
@@ -112,43 +112,67 @@ class StrictHierarchy:
         self._N = np.zeros((nv, nv - 6))
         self._N[6:] = np.eye(nv - 6)
         self._v0 = np.zeros(nv)
+        self._at_rest = True  # b = 0 in the last `_eliminate_base`, hence v0 = 0
+        self._works: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._eye = np.eye(nv - 6)
 
-    def _eliminate_base(self, c: HardConstraints) -> _Reduced:
-        if np.any(c.b):
+    def _work(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """`[F; D]` and `[f; d]` for k damper rows, allocated once per k: they live only within one `solve`."""
+        work = self._works.get(k)
+        if work is None:
+            work = self._works[k] = (np.empty((12 + k, self.n)), np.empty(12 + k))
+        return work
+
+    def _eliminate_base(self, c: HardConstraints) -> None:
+        """`N`, `v0` and `N^T N` from this step's momentum rows."""
+        Nb, v0 = self._N[:6], self._v0
+        self._at_rest = not np.count_nonzero(c.b)  # np.any costs several times more on 6 numbers
+        if self._at_rest:  # the usual case: v0 = 0, so every product with it is skipped
+            np.negative(solve_small(c.A[:, :6], c.A[:, 6:]), out=Nb)
+            v0[:6] = 0.0
+        else:
             X = solve_small(c.A[:, :6], np.column_stack([c.A[:, 6:], c.b]))
-            self._N[:6] = -X[:, :-1]
-            self._v0[:6] = X[:, -1]
-        else:  # at rest (the usual case): v0 = 0
-            self._N[:6] = -solve_small(c.A[:, :6], c.A[:, 6:])
-            self._v0[:6] = 0.0
-        N, v0 = self._N, self._v0
-        self._NtN = N[:6].T @ N[:6] + self._eye
-        Nb = N[:6]
-        F = np.vstack([Nb, -Nb])
-        f = np.concatenate([c.ub[:6] - v0[:6], v0[:6] - c.lb[:6]])
-        D = c.G @ N
-        d = c.h - c.G @ v0
-        return _Reduced(
-            lb=c.lb[6:],
-            ub=c.ub[6:],
-            F=F,
-            f=f,
-            la=c.lb_acc[6:],
-            ua=c.ub_acc[6:],
-            D=D,
-            d=d,
-            d_max=c.h_max - c.G @ v0,
-            G=np.vstack([F, D]),
-            h=np.concatenate([f, d]),
-        )
+            Nb[:] = -X[:, :-1]
+            v0[:6] = X[:, -1]
+        self._NtN = Nb.T @ Nb + self._eye
+
+    def _inequalities(self, c: HardConstraints, G: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Writes the inequality rows of every attempt, `[F; D] x <= [f; d]` (base bounds, then dampers), into
+        `G` and `h`; returns `d` and `d_max`."""
+        Nb, v0 = self._N[:6], self._v0
+        G[:6] = Nb
+        np.negative(Nb, out=G[6:12])
+        np.matmul(c.G, self._N, out=G[12:])
+        if self._at_rest:
+            h[:6] = c.ub[:6]
+            np.negative(c.lb[:6], out=h[6:12])
+            d, d_max = c.h, c.h_max
+        else:
+            h[:6] = c.ub[:6] - v0[:6]
+            h[6:12] = v0[:6] - c.lb[:6]
+            Gv0 = c.G @ v0
+            d, d_max = c.h - Gv0, c.h_max - Gv0
+        h[12:] = d
+        return d, d_max
+
+    def _reduced(self, c: HardConstraints) -> _Reduced:
+        G, h = self._work(len(c.h))
+        d, d_max = self._inequalities(c, G, h)
+        return _Reduced(c.lb[6:], c.ub[6:], G[:12], h[:12], c.lb_acc[6:], c.ub_acc[6:], G[12:], d, d_max, G, h)
+
+    def _v(self, x: np.ndarray) -> np.ndarray:
+        """`v = N x + v0`."""
+        return self._N @ x if self._at_rest else self._N @ x + self._v0
 
     def _reduce_task(self, task: TaskRows, eps: float):
         """`||J v - t||^2 + eps ||v||^2` in terms of v_j: Hessian and gradient."""
         N, v0 = self._N, self._v0
         if task.joint_selector:  # J = [0 I]: J N = I and J v0 = 0
-            return self._eye + eps * self._NtN, -task.target + eps * (N[:6].T @ v0[:6])
+            P = self._eye + eps * self._NtN
+            return P, (-task.target if self._at_rest else -task.target + eps * (N[:6].T @ v0[:6]))
         JN = task.J @ N
+        if self._at_rest:
+            return JN.T @ JN + eps * self._NtN, -JN.T @ task.target
         r = task.target - task.J @ v0
         P = JN.T @ JN + eps * self._NtN
         q = -JN.T @ r + eps * (N[:6].T @ v0[:6])
@@ -157,7 +181,7 @@ class StrictHierarchy:
     def _level2_cost(self, task2: TaskRows, eps2: float, v_prev, mu2: float):
         P2, q2 = self._reduce_task(task2, eps2)
         if mu2 > 0.0 and v_prev is not None:
-            P2 = P2 + mu2 * self._eye
+            P2 += mu2 * self._eye
             q2 = q2 - mu2 * v_prev[6:]
         return P2, q2
 
@@ -171,21 +195,23 @@ class StrictHierarchy:
         mu: float = 0.0,
         mu2: float = 0.0,
     ) -> HierarchyResult:
-        red = self._eliminate_base(c)
+        self._eliminate_base(c)
+        if task2 is not None and task1.exact_first and self.exact_first:
+            result = self._exact_first(task1, task2, eps2, c, v_prev, mu2)
+            if result is not None:
+                return result
+        red = self._reduced(c)
+        relaxed: list[str] = []
+
+        # Attempt 1: all hard. Attempt 2: damper rates relaxed. Attempt 3: acceleration bounds too.
+        lb, ub, missed = self._box(red.lb, red.ub, red.la, red.ua)
+        if missed:
+            relaxed.append("acceleration_limits")
+        d_used = red.d
         P1, q1 = self._reduce_task(task1, self.eps1)
         if mu > 0.0 and v_prev is not None:
             P1 = P1 + mu * self._eye
             q1 = q1 - mu * v_prev[6:]
-        relaxed: list[str] = []
-
-        # Attempt 1: all hard. Attempt 2: damper rates relaxed. Attempt 3: acceleration bounds too.
-        lb, ub = self._box(red, relaxed)
-        d_used = red.d
-        if task2 is not None and task1.exact_first and self.exact_first and not relaxed:
-            x = self._exact_first(task1, task2, eps2, red, lb, ub, v_prev, mu2)
-            if x is not None:
-                N, v0 = self._N, self._v0
-                return HierarchyResult(N @ x + v0, relaxed, lb=lb, ub=ub, h=c.h)
         x1 = self._solve(P1, q1, None, None, red.G, red.h, lb, ub)
         if x1 is None and len(red.d):
             relaxed.append("self_collision_rate")
@@ -199,9 +225,9 @@ class StrictHierarchy:
         if x1 is None:
             return HierarchyResult(None, relaxed, level2_ok=False, failed=True)
 
-        N, v0 = self._N, self._v0
+        N = self._N
         result = HierarchyResult(
-            N @ x1 + v0,
+            self._v(x1),
             relaxed,
             lb=lb,
             ub=ub,
@@ -217,7 +243,7 @@ class StrictHierarchy:
         if x2 is None:
             result.level2_ok = False
         else:
-            result.v = N @ x2 + v0
+            result.v = self._v(x2)
         return result
 
     def _solve(self, P, q, A, b, G, h, lb, ub) -> np.ndarray | None:
@@ -227,22 +253,36 @@ class StrictHierarchy:
         sol = self.backend.solve(QP(P, q, A, b, G, h, lb, ub))
         return sol.x if sol.ok else None
 
-    def _exact_first(self, task1: TaskRows, task2: TaskRows, eps2: float, red: _Reduced, lb, ub, v_prev, mu2):
+    def _exact_first(self, task1: TaskRows, task2: TaskRows, eps2: float, c: HardConstraints, v_prev, mu2):
         """When the primary task can be met exactly under the hard constraints, the strict hierarchy is one QP:
-        level 2 with `J1 v = t1` as an equality. Infeasible -> None, and the two levels are solved in turn."""
-        J1N = task1.J @ self._N
-        P2, q2 = self._level2_cost(task2, eps2, v_prev, mu2)
-        return self._solve(P2, q2, J1N, task1.target - task1.J @ self._v0, red.G, red.h, lb, ub)
+        level 2 with `J1 v = t1` as an equality. None where the acceleration bounds miss the box or the QP is
+        infeasible: the two levels are then solved in turn. The QP is written straight into the back-end's
+        arrays (`QPBackend.staged`): on this path, taken at almost every step, assembling it is most of the cost.
+        """
+        qp = self.backend.staged(self.n, len(task1.target), 12 + len(c.h))
+        _, _, missed = self._box(c.lb[6:], c.ub[6:], c.lb_acc[6:], c.ub_acc[6:], qp.lb, qp.ub)
+        if missed:
+            return None
+        self._inequalities(c, qp.G, qp.h)
+        np.matmul(task1.J, self._N, out=qp.A)
+        if self._at_rest:
+            qp.b[:] = task1.target
+        else:
+            np.subtract(task1.target, task1.J @ self._v0, out=qp.b)
+        qp.P, qp.q = self._level2_cost(task2, eps2, v_prev, mu2)
+        sol = self.backend.solve(qp)
+        if not sol.ok:
+            return None
+        return HierarchyResult(self._v(sol.x), [], lb=qp.lb.copy(), ub=qp.ub.copy(), h=c.h)
 
     @staticmethod
-    def _box(red: _Reduced, relaxed: list[str]):
-        """Acceleration bounds intersected with the position/velocity box; where they miss it, the smallest
-        widening of the acceleration bound that meets it."""
-        lb = np.maximum(red.lb, np.minimum(red.la, red.ub))
-        ub = np.minimum(red.ub, np.maximum(red.ua, red.lb))
-        if np.any(np.maximum(red.lb, red.la) > np.minimum(red.ub, red.ua)):
-            relaxed.append("acceleration_limits")
-        return lb, ub
+    def _box(lb, ub, la, ua, out_lb=None, out_ub=None) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Acceleration bounds `[la, ua]` intersected with the position/velocity box `[lb, ub]` (into `out_lb`,
+        `out_ub` if given); where they miss it, the smallest widening of the acceleration bound that meets it.
+        The third value says whether they miss it anywhere."""
+        lo = np.maximum(lb, np.minimum(la, ub), out=out_lb)
+        hi = np.minimum(ub, np.maximum(ua, lb), out=out_ub)
+        return lo, hi, bool(np.count_nonzero(np.maximum(lb, la) > np.minimum(ub, ua)))
 
     def _solve_slack(self, P1, q1, red: _Reduced, lb, ub, soften_acc: bool):
         """Level 1 over [x; s]: a slack per damper row (capped so that `h + s <= h_max`) and, if `soften_acc`,

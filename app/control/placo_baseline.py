@@ -30,6 +30,7 @@ import pinocchio as pin
 import placo
 
 from app.config.controller import ControllerSettings
+from app.control.kinematics import base_velocity_from_momentum
 from app.control.types import StepResult
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
@@ -73,6 +74,7 @@ class PlacoBaselineController:
         _check_mode(mode)
         self.scale_when_infeasible = scale_when_infeasible
         self.robot = robot
+        self.v_prev = np.zeros(robot.nv)  # only for braking to rest on `hold`
         self.capsules = capsules
         self.settings = settings
         self.mode = mode
@@ -186,9 +188,10 @@ class PlacoBaselineController:
     def reset(self, q: np.ndarray, features=None) -> None:
         """At rest, the orientation target seeded from the current base orientation: nothing moves until a
         target changes. (The controller keeps no other state between steps.)"""
-        self._seed_targets(q)
+        self.v_prev = np.zeros(self.robot.nv)
+        self.seed_targets(q)
 
-    def _seed_targets(self, q: np.ndarray) -> None:
+    def seed_targets(self, q: np.ndarray, features=None) -> None:
         m, d = self.model, self.data
         pin.forwardKinematics(m, d, q)
         self.R_des = d.oMi[1].rotation.copy()
@@ -197,7 +200,7 @@ class PlacoBaselineController:
     def set_mode(self, mode: str, q: np.ndarray, features=None) -> None:
         _check_mode(mode)
         self.mode = mode
-        self._seed_targets(q)
+        self.seed_targets(q)
 
     def set_orientation_target(self, R_des: np.ndarray) -> None:
         self.R_des = np.array(R_des, dtype=float)
@@ -214,8 +217,13 @@ class PlacoBaselineController:
             self._collisions.self_collisions_trigger = max(self.settings.d_activation, d_s)
 
     # --- the control step -------------------------------------------------------------------------------------
-    def step(self, q: np.ndarray, features=None) -> StepResult:
-        """One PlaCo solve at `q`; returns `v = dq / dt` in Pinocchio's convention. Does not integrate."""
+    def step(self, q: np.ndarray, features=None, hold: bool = False) -> StepResult:
+        """One PlaCo solve at `q`; returns `v = dq / dt` in Pinocchio's convention. Does not integrate.
+
+        `hold` (an operator's Stop) brakes every joint at `a_max` instead, the base from momentum conservation:
+        PlaCo's problem has no acceleration limits to come to rest within."""
+        if hold:
+            return self._brake(q)
         clock = time.perf_counter
         m, d, dt = self.model, self.data, self.dt
         t0 = clock()
@@ -248,6 +256,7 @@ class PlacoBaselineController:
         else:
             v = dq[self.v_index]
             v /= dt
+        self.v_prev = v.copy()
 
         min_distance = float("inf")
         if len(self.capsules.pairs):
@@ -264,6 +273,23 @@ class PlacoBaselineController:
             relaxed=relaxed,
             timing={"kinematics": t1 - t0, "tasks": t2 - t1, "qp": t3 - t2, "collision": t4 - t3},
         )
+
+    def active_constraints(self) -> tuple[str, ...]:
+        """PlaCo does not expose which of its constraints bind."""
+        return ()
+
+    def _brake(self, q: np.ndarray) -> StepResult:
+        m, d = self.model, self.data
+        Ag = pin.computeCentroidalMap(m, d, q)
+        lim = self.robot.limits
+        v = self.v_prev.copy()
+        step = lim.a_max * self.dt
+        v[6:] -= np.clip(v[6:], -step, step)
+        v[:6] = base_velocity_from_momentum(Ag, v[6:])
+        self.v_prev = v
+        R = d.oMi[1].rotation
+        return StepResult(v=v.copy(), status="hold", task_error=float(np.linalg.norm(pin.log3(R.T @ self.R_des))),
+                          momentum_residual=float(np.linalg.norm(Ag @ v)))
 
     def _solve(self) -> np.ndarray | None:
         """PlaCo raises RuntimeError("QPError: ...") on an infeasible QP."""

@@ -8,6 +8,7 @@ batched numpy segment-segment distance (the offline tools' path, and a check on 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from operator import attrgetter
 
 import coal
 import numpy as np
@@ -15,6 +16,8 @@ import pinocchio as pin
 
 from app.config.errors import ConfigError
 from app.config.robot import CapsuleSpec
+
+_MIN_DISTANCE = attrgetter("min_distance")
 
 
 @dataclass
@@ -78,6 +81,11 @@ class CapsuleSet:
         self.geometry_model = pin.GeometryModel()
         self.add_to(self.geometry_model, model)
         self.geometry_data = pin.GeometryData(self.geometry_model)
+        # Fetching an element of `distanceResults` costs more than reading it: the element proxies, and their
+        # witness-point getters, are made once (they read the live results, which `computeDistances` overwrites).
+        self._results = list(self.geometry_data.distanceResults)
+        self._nearest_1 = [r.getNearestPoint1 for r in self._results]
+        self._nearest_2 = [r.getNearestPoint2 for r in self._results]
         self._model = model
 
     def add_to(self, geometry_model: pin.GeometryModel, model: pin.Model) -> None:
@@ -141,17 +149,22 @@ class CapsuleSet:
         """coal distances of every listed pair (one C++ call), from `data.oMi`; witness points via `witness`."""
         pin.updateGeometryPlacements(self._model, data, self.geometry_model, self.geometry_data)
         pin.computeDistances(self.geometry_model, self.geometry_data)
-        return np.fromiter((r.min_distance for r in self.geometry_data.distanceResults), float, len(self.pairs))
+        return np.fromiter(map(_MIN_DISTANCE, self._results), float, len(self._results))
 
     def witness(self, pair_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Witness points (on capsule i, on capsule j) and unit normal from i to j of the listed pairs
         `pair_index`, from the last `compute_distances`."""
-        results = self.geometry_data.distanceResults
+        points, normals = self.witness_stacked(pair_index)
         k = len(pair_index)
-        p_i, p_j, n = np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3))
-        for r, idx in enumerate(pair_index.tolist()):
-            res = results[idx]
-            p_i[r] = res.getNearestPoint1()
-            p_j[r] = res.getNearestPoint2()
-            n[r] = res.normal
-        return p_i, p_j, n
+        return points[:k], points[k:], normals[:k]
+
+    def witness_stacked(self, pair_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`witness` in the layout of the damper rows, `[p_i; p_j]` and `[n; n]` (2K x 3 each), read into one
+        array in one go."""
+        index = pair_index.tolist()
+        if not index:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        normals = [self._results[k].normal for k in index]
+        rows = np.concatenate([self._nearest_1[k]() for k in index] + [self._nearest_2[k]() for k in index]
+                               + normals + normals).reshape(-1, 3)
+        return rows[: 2 * len(index)], rows[2 * len(index) :]

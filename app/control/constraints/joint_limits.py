@@ -30,17 +30,24 @@ class JointLimitConstraint:
         self.ub[:6] = limits.base_v_max
         self.lb_acc = np.full(nv, -np.inf)
         self.ub_acc = np.full(nv, np.inf)
+        # Both sides of every joint in one vector [to upper; to lower], so each operation runs once.
+        self._margin = np.empty(2 * (nv - 6))
+        self._a_max = np.concatenate([limits.a_max, limits.a_max])
+        self._v_max = np.concatenate([limits.v_max, limits.v_max])
+        self._step = limits.a_max * dt
 
     def bounds(self, state: KinematicState, v_prev: np.ndarray):
         """(lb, ub) from position and velocity limits, and (lb_acc, ub_acc) from the acceleration limits."""
-        lim, dt = self.limits, self.dt
+        lim, dt, n = self.limits, self.dt, len(self._step)
         q = state.q[7:]
-        to_upper, to_lower = lim.q_upper - q, q - lim.q_lower
-        up = np.minimum(braking_speed(to_upper, lim.a_max, dt), self.xi * np.maximum(to_upper, 0.0) / dt)
-        down = np.minimum(braking_speed(to_lower, lim.a_max, dt), self.xi * np.maximum(to_lower, 0.0) / dt)
-        self.ub[6:] = np.minimum(lim.v_max, up)
-        self.lb[6:] = -np.minimum(lim.v_max, down)
-        step = lim.a_max * dt
-        self.lb_acc[6:] = v_prev[6:] - step
-        self.ub_acc[6:] = v_prev[6:] + step
+        m = self._margin
+        np.subtract(lim.q_upper, q, out=m[:n])
+        np.subtract(q, lim.q_lower, out=m[n:])
+        np.maximum(m, 0.0, out=m)
+        speed = np.minimum(braking_speed(m, self._a_max, dt), self.xi * m / dt)
+        np.minimum(self._v_max, speed, out=speed)
+        self.ub[6:] = speed[:n]
+        np.negative(speed[n:], out=self.lb[6:])
+        np.subtract(v_prev[6:], self._step, out=self.lb_acc[6:])
+        np.add(v_prev[6:], self._step, out=self.ub_acc[6:])
         return self.lb, self.ub, self.lb_acc, self.ub_acc

@@ -61,12 +61,13 @@ class SelfCollisionConstraint:
         self.recovery_speed = recovery_speed
         self.dt = dt
         self._empty_names: list[str] = []
+        self._pair_joints = capsules.joint_ids[capsules.pairs.T]  # 2 x pairs: the joint of each side
 
-    def _rows(self, state: KinematicState, pairs: np.ndarray, d, p1, p2, n):
-        """Damper rows `G v <= h` for the given pairs and witness points."""
-        caps = self.capsules
-        k = len(pairs)
-        J = state.point_jacobian_along(caps.joint_ids[pairs.T.ravel()], np.vstack([p1, p2]), np.vstack([n, n]))
+    def _rows(self, state: KinematicState, active: np.ndarray, d: np.ndarray):
+        """Damper rows `G v <= h` for the listed pairs `active`, at distances `d`, from coal's witness points."""
+        k = len(active)
+        points, normals = self.capsules.witness_stacked(active)
+        J = state.point_jacobian_along(self._pair_joints[:, active].ravel(), points, normals)
         G = J[:k] - J[k:]
         decel = self.brake_fraction * (np.abs(G[:, 6:]) @ self.a_max) + 1e-9
         margin = d - self.d_s
@@ -86,7 +87,7 @@ class SelfCollisionConstraint:
             return CollisionRows(np.zeros((0, nv)), np.zeros(0), np.zeros(0), self._empty_names, float("inf"), "",
                                  np.zeros(0))
         d_all = caps.compute_distances(state.data)
-        k_min = int(np.argmin(d_all))
+        k_min = int(d_all.argmin())
         d_pred = d_all
         if d_prev is not None:
             approach = (d_prev - d_all) / self.dt
@@ -95,14 +96,12 @@ class SelfCollisionConstraint:
         if len(active) == 0:
             return CollisionRows(np.zeros((0, nv)), np.zeros(0), np.zeros(0), self._empty_names,
                                  float(d_all[k_min]), caps.pair_names[k_min], d_all)
-        pairs = caps.pairs[active]
-        p1, p2, n = caps.witness(active)
-        G, h, h_max = self._rows(state, pairs, d_all[active], p1, p2, n)
+        G, h, h_max = self._rows(state, active, d_all[active])
         return CollisionRows(
             G=G,
             h=h,
             h_max=h_max,
-            names=[caps.pair_names[k] for k in active],
+            names=list(map(caps.pair_names.__getitem__, active.tolist())),
             min_distance=float(d_all[k_min]),
             min_pair=caps.pair_names[k_min],
             d_all=d_all,

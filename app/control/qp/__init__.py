@@ -39,6 +39,13 @@ class QPBackend:
     def solve(self, qp: QP) -> QPSolution:
         raise NotImplementedError
 
+    def staged(self, n: int, m_eq: int, m_in: int) -> QP:
+        """A QP of this shape for the caller to fill in place (every array, then `P` and `q`) and pass to `solve`
+        before any other call: a back-end may hand out views of its own arrays, so that `solve` copies nothing,
+        and reuse them for the next QP of the same shape."""
+        return QP(np.empty((n, n)), np.empty(n), np.empty((m_eq, n)), np.empty(m_eq), np.empty((m_in, n)),
+                  np.empty(m_in), np.empty(n), np.empty(n))
+
 
 def make_backend(name: str) -> QPBackend:
     """A back-end by name; an unknown or uninstalled one is a `ConfigError` on the `solver` key."""

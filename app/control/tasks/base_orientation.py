@@ -7,6 +7,8 @@ Task `J v = k_orientation e`: the base turns toward `R_des` at rate `k_orientati
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -26,5 +28,5 @@ class BaseOrientationTask:
 
     def rows(self, state: KinematicState) -> TaskRows:
         e = self.error_vector(state.R_base)
-        return TaskRows(J=self._J, target=self.k_orientation * e, error=float(np.linalg.norm(e)), optimality=self._J,
+        return TaskRows(J=self._J, target=self.k_orientation * e, error=math.sqrt(e @ e), optimality=self._J,
                         exact_first=True)

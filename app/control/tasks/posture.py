@@ -7,6 +7,8 @@ Task `|| v_j - k_posture (q_d - q_j) ||^2`; the hierarchy adds `eps ||v||^2`.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from app.control.kinematics import KinematicState
@@ -22,7 +24,7 @@ class PostureTask:
 
     def rows(self, state: KinematicState) -> TaskRows:
         e = self.q_d[7:] - state.q[7:]
-        return TaskRows(J=self._J, target=self.k_posture * e, error=float(np.linalg.norm(e)), joint_selector=True)
+        return TaskRows(J=self._J, target=self.k_posture * e, error=math.sqrt(e @ e), joint_selector=True)
 
 
 class HoldTask:
