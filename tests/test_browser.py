@@ -206,6 +206,9 @@ def test_drag_a_feature_marker_and_servo(app, page):
     wait_until(lambda: app.loop.latest().mode == "visual_servoing", timeout=10, what="visual servoing mode")
     start_goal = app.loop.latest().s_goal.copy()
     layer = app.camera_layer
+    wait_until(lambda: layer.goal_px is not None and np.allclose(layer.goal_px, app.camera.to_pixels(start_goal)),
+               timeout=5, what="the markers on the seeded goal")
+    time.sleep(0.5)  # and drawn there by the browser
     marker = layer.markers[0]
     p_world = layer.panel_t + layer.panel_R @ np.asarray(marker.position)
     u, v = screen_position(app, page, p_world)

@@ -114,9 +114,16 @@ class _Pacer:
         self.late.clear()
 
 
-def _raise_priority(niceness: int = -10) -> str:
-    """The loop shares the machine with the UI and maybe a software-rendering browser: ask the scheduler to
-    prefer it (needs CAP_SYS_NICE; without it the loop runs at normal priority, and says so)."""
+def _raise_priority(niceness: int = -10, fifo_priority: int = 10) -> str:
+    """The loop shares the machine with the UI and maybe a software-rendering browser (Chromium raises its own
+    GPU process to nice -8): ask the scheduler to run the loop first when it wakes. A real-time FIFO policy where
+    permitted (the loop sleeps every period, and the kernel keeps 5 % of each second for everyone else), else a
+    higher nice value, else normal priority; the snapshot's `timing.priority` says which."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
+        return f"SCHED_FIFO {fifo_priority}"
+    except (OSError, AttributeError):
+        pass
     try:
         os.nice(niceness)
     except OSError:

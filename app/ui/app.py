@@ -130,7 +130,8 @@ class TeleopApp:
     def _add_board(self, corners: np.ndarray):
         faces = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
         handle = self.server.scene.add_mesh_simple("/board", corners.astype(np.float32), faces,
-                                                   color=(235, 235, 225), side="double")
+                                                   color=(235, 235, 225), side="double", cast_shadow=False,
+                                                   receive_shadow=False)
         self.server.scene.add_label("/board_label", "target board", position=corners[0])
         return handle
 

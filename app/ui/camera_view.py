@@ -99,7 +99,7 @@ class CameraLayer:
     def set_markers(self, n: int) -> None:
         while len(self.markers) < n:
             k = len(self.markers)
-            m = self.server.scene.add_icosphere(f"/feature_panel/marker_{k}", radius=0.018, color=(230, 50, 50))
+            m = self.server.scene.add_icosphere(f"/feature_panel/marker_{k}", radius=0.025, color=(230, 50, 50))
             m.on_drag("left")(self._drag_callback(k, None))
             for mod in ("shift", "cmd/ctrl", "alt"):
                 m.on_drag("left", modifier=mod)(self._drag_callback(k, mod))

@@ -45,9 +45,11 @@ class CapsuleLayer:
         sph = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
         zeros, ident = np.zeros((n, 3)), np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
         self.cylinders = server.scene.add_batched_meshes_simple(
-            f"{root}/cylinders", cyl.vertices, cyl.faces, ident, zeros, opacity=0.45)
+            f"{root}/cylinders", cyl.vertices, cyl.faces, ident, zeros, opacity=0.45, cast_shadow=False,
+            receive_shadow=False)
         self.spheres = server.scene.add_batched_meshes_simple(
-            f"{root}/spheres", sph.vertices, sph.faces, np.tile(ident, (2, 1)), np.zeros((2 * n, 3)), opacity=0.45)
+            f"{root}/spheres", sph.vertices, sph.faces, np.tile(ident, (2, 1)), np.zeros((2 * n, 3)), opacity=0.45,
+            cast_shadow=False, receive_shadow=False)
         self.segments = server.scene.add_line_segments(
             f"{root}/closest", np.zeros((1, 2, 3)), colors=(230, 40, 40), thickness=3.0, thickness_units="screen")
         self.visible = True

@@ -101,7 +101,7 @@ class ClientPanel:
                     title=title, scales={"x": uplot.Scale(time=False), "y": uplot.Scale(auto=True)}, aspect=2.0)
         self.inputs = [*self.buttons.values(), self.mode, self.controller, *self.rpy,
                        *[h for pair in self.points for h in pair], *self.gains.values(), self.speed, self.preset,
-                       self.load]
+                       self.load, self.show_capsules]  # the scene is shared: only the operator hides the capsules
         self._read_only: bool | None = None
 
     # --- events -> commands ----------------------------------------------------------------------------------

@@ -26,7 +26,8 @@ def _load_mesh(path: str, scale: np.ndarray, max_faces: int) -> trimesh.Trimesh:
 class RobotView:
     """One mesh node per visual geometry; `update(q)` sets their world poses (call inside `server.atomic()`).
 
-    Meshes are decimated to `max_faces` each: the browser may render on the CPU (SwiftShader).
+    Meshes are decimated to `max_faces` each and cast no shadows: the browser may render on the CPU (SwiftShader),
+    on the machine that runs the control loop.
     """
 
     def __init__(self, server: viser.ViserServer, robot: RobotModel, root: str = "/robot", max_faces: int = 1500):
@@ -43,7 +44,8 @@ class RobotView:
             mesh = _load_mesh(obj.meshPath, obj.meshScale, max_faces)
             rgb = tuple(int(255 * c) for c in np.clip(obj.meshColor[:3], 0.15, 1.0))
             handle = server.scene.add_mesh_simple(f"{root}/{k}_{obj.name}", mesh.vertices.astype(np.float32),
-                                                  mesh.faces.astype(np.uint32), color=rgb)
+                                                  mesh.faces.astype(np.uint32), color=rgb, cast_shadow=False,
+                                                  receive_shadow=False)
             self.geoms.append((obj.parentJoint, obj.placement.copy()))
             self.handles.append(handle)
 
