@@ -7,6 +7,7 @@ browser, then with one headless Debian Chromium rendering the page. The aim is p
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import sys
 import time
@@ -70,5 +71,6 @@ def run_loop_benchmark(seconds: float = 10.0, robot: str = "g1", rates=(100.0, 5
     runs = []
     for rate in rates:
         for with_browser in ((False, True) if browser else (False,)):
-            runs.append(_measure(rate, with_browser, seconds, robot, log))
+            with contextlib.redirect_stdout(sys.stderr):  # viser's messages: stdout carries only the --json report
+                runs.append(_measure(rate, with_browser, seconds, robot, log))
     return {"loop": runs, "seconds_per_run": seconds}

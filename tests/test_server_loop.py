@@ -185,3 +185,30 @@ def test_load_scenario_sets_its_goal_paused(fresh):
 def test_unknown_robot_fails_to_start_with_its_name():
     with pytest.raises(ConfigError, match="nosuchbot"):
         LoopProcess(LoopSpec(robot="nosuchbot")).start()
+
+
+def test_bench_loop_prints_one_json_object():
+    """The loop benchmark's report format (not its figures: those are the benchmark's job)."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "app.cli", "bench", "--loop", "--json", "--no-browser", "--seconds",
+                          "2"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    report = json.loads(out.stdout)
+    assert [(r["rate_hz"], r["browser"]) for r in report["loop"]] == [(100.0, False), (500.0, False)]
+    for r in report["loop"]:
+        assert r["steps"] > 0 and r["period_ms_median"] > 0 and r["p99_over_dt"] > 0
+        assert r["loop_priority"]
+
+
+def test_serve_refuses_bad_arguments_by_name():
+    import subprocess
+    import sys
+
+    for args, word in ((["--robot", "nosuchbot"], "nosuchbot"), (["--port", "70000"], "--port"),
+                       (["--speed", "0"], "speed"), (["--scenario", "missing.toml"], "missing.toml")):
+        out = subprocess.run([sys.executable, "-m", "app.cli", "serve", *args], capture_output=True, text=True,
+                             timeout=120)
+        assert out.returncode == 2 and word in out.stderr, (args, out.stderr[-500:])
