@@ -18,6 +18,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario, args.set)
     runner = ScenarioRunner(scenario)
+    writer = None
+    if args.record:
+        from app.record.mcap_file import SessionWriter
+        from app.record.metadata import session_metadata
+
+        meta = session_metadata("scenario", runner.robot.config, scenario.data, scenario.settings)
+        try:
+            writer = SessionWriter(args.record, meta)
+        except OSError as e:
+            raise ConfigError("--record", f"cannot write {args.record}: {e.strerror or e}") from None
     width = 30
 
     def progress(k: int, n: int) -> None:
@@ -29,7 +39,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if k == n:
             print(file=sys.stderr)
 
-    result = runner.run(progress)
+    try:
+        result = runner.run(progress, observer=writer.step if writer else None)
+    finally:
+        if writer is not None:
+            writer.close()
     try:
         write_outputs(result, Path(args.out))
     except OSError as e:
@@ -78,7 +92,19 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     check_speed(args.speed)
     if not 0 < args.port < 65536:
         raise ConfigError("--port", f"must be in 1..65535, got {args.port}")
-    spec = LoopSpec(robot=args.robot, scenario=args.scenario, overrides=tuple(args.set), speed=args.speed)
+    record_path = None
+    if args.record_dir:
+        import time
+
+        record_dir = Path(args.record_dir)
+        try:
+            record_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ConfigError("--record-dir", f"cannot create {record_dir}: {e.strerror or e}") from None
+        record_path = str(record_dir / time.strftime("session-%Y%m%d-%H%M%S.mcap"))
+        print(f"orbit-teleop: recording to {record_path}", file=sys.stderr)
+    spec = LoopSpec(robot=args.robot, scenario=args.scenario, overrides=tuple(args.set), speed=args.speed,
+                    record_path=record_path)
     if args.host not in LOOPBACK:
         print(f"orbit-teleop: warning: serving on {args.host}: anyone who can reach this address on the network "
               "can drive the robot", file=sys.stderr)
@@ -98,6 +124,47 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from app.record.mcap_file import RecordingError, read_recording
+    from app.record.verify import verify
+
+    if not args.verify:
+        raise ConfigError("replay", "replaying in the browser is not available yet; `--verify` re-runs the "
+                                    "controller from the recording and compares")
+    try:
+        rec = read_recording(args.file)
+    except RecordingError as e:
+        raise ConfigError("FILE", str(e)) from None
+    if not rec.complete:
+        print(f"orbit-teleop: warning: {args.file}: {rec.problem}; verifying what is readable", file=sys.stderr)
+    result = verify(rec)
+    print(f"{args.file}: {rec.metadata.get('kind')} on {rec.metadata.get('robot')}, {len(rec.steps)} steps, "
+          f"{len(rec.commands)} commands: {result.describe()}")
+    return 0 if result.identical else 1
+
+
+def _cmd_recover(args: argparse.Namespace) -> int:
+    import os
+    import tempfile
+
+    from app.record.mcap_file import RecordingError, recover
+
+    path = Path(args.file)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".mcap", dir=path.parent)
+    os.close(fd)
+    try:
+        rec = recover(path, tmp)
+        os.replace(tmp, path)
+    except RecordingError as e:
+        raise ConfigError("FILE", str(e)) from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    state = "was complete" if rec.complete else f"recovered ({rec.problem})"
+    print(f"{path}: {len(rec.steps)} steps, {len(rec.commands)} commands, {state}; rewritten with its index")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="orbit-teleop", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -108,6 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario key, e.g. --set duration_s=5 --set target.base_rpy_deg=[0,0,45]")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--record", metavar="FILE", help="also record the run to an MCAP file")
     run.set_defaults(func=_cmd_run)
 
     bench = sub.add_parser("bench", help="time the control step, per part and per QP back-end, against PlaCo")
@@ -129,7 +197,18 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--speed", type=float, default=1.0, help="simulation time per wall-clock time")
     serve.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override a scenario key, e.g. --set dt=0.002 --set lambda=2")
+    serve.add_argument("--record-dir", metavar="DIR", help="record the session to DIR/session-<time>.mcap")
     serve.set_defaults(func=_cmd_serve)
+
+    replay = sub.add_parser("replay", help="check a recording: --verify re-runs it and compares")
+    replay.add_argument("file", metavar="FILE")
+    replay.add_argument("--verify", action="store_true",
+                        help="re-run the controller from the recorded commands and compare trajectories")
+    replay.set_defaults(func=_cmd_replay)
+
+    rec = sub.add_parser("recover", help="rewrite a recording cut short (killed writer) with its index")
+    rec.add_argument("file", metavar="FILE")
+    rec.set_defaults(func=_cmd_recover)
 
     sub.add_parser("capsules", help="fit capsules to a robot's meshes and propose collision pairs "
                    "(orbit-teleop capsules --help)")

@@ -63,6 +63,7 @@ class Scenario:
     changes: tuple[TargetChange, ...] = ()
     image_margin_px: float = 10.0
     source: str | None = None
+    data: dict | None = None  # the validated input (after overrides): a recording keeps it to rebuild the run
 
     @property
     def dt(self) -> float:
@@ -186,6 +187,7 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
         changes=tuple(changes),
         image_margin_px=margin,
         source=source,
+        data=copy.deepcopy(data),
     )
 
 

@@ -189,6 +189,10 @@ class HierarchicalController:
         v[:6] = base_velocity_from_momentum(self.state.Ag, v[6:])
         return v
 
+    def active_pairs(self) -> list[str]:
+        """The capsule pairs that had a damper row at the last step (free: read, not computed)."""
+        return [] if self._last is None else list(self._last[2].names)
+
     def active_constraints(self) -> tuple[str, ...]:
         """Names of the constraints binding at the last step's solution (for a QP status display; computed on
         demand, off the control step's path)."""

@@ -274,6 +274,10 @@ class PlacoBaselineController:
             timing={"kinematics": t1 - t0, "tasks": t2 - t1, "qp": t3 - t2, "collision": t4 - t3},
         )
 
+    def active_pairs(self) -> list[str]:
+        """PlaCo builds its collision rows inside its solver and does not list them."""
+        return []
+
     def active_constraints(self) -> tuple[str, ...]:
         """PlaCo does not expose which of its constraints bind."""
         return ()

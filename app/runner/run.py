@@ -21,6 +21,7 @@ from app.control.factory import make_controller
 from app.model.camera import FeatureMeasurement
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
+from app.record.records import StepRecord
 from app.runner.metrics import limit_violations, max_reversals_in_window, velocity_reversals_per_s
 from app.sim.kinematic import KinematicSimulation
 from app.sim.world import BoardWorld, desired_features_from_rotation
@@ -77,7 +78,9 @@ class ScenarioRunner:
         else:
             self.controller.set_feature_target(target)
 
-    def run(self, progress: Callable[[int, int], None] | None = None) -> RunResult:
+    def run(self, progress: Callable[[int, int], None] | None = None,
+            observer: Callable[[StepRecord], None] | None = None) -> RunResult:
+        """Steps the scenario to its end; `observer` (a recorder) gets every step's record."""
         sc, robot, sim = self.scenario, self.robot, self.sim
         dt, steps = sc.dt, sc.steps
         vs = sc.mode == "visual_servoing"
@@ -131,6 +134,8 @@ class ScenarioRunner:
                 features = self.features(q)
                 s_hist[k + 1] = features.s
             err[k + 1] = self._error(q, features)
+            if observer is not None:
+                observer(self._record(k + 1, q, v_real, res, np.linalg.norm(h), features, err[k + 1]))
             if progress is not None:
                 progress(k + 1, steps)
 
@@ -181,6 +186,18 @@ class ScenarioRunner:
         else:
             arrays["R_target"] = np.asarray(self.targets[-1][1])
         return RunResult(summary, t, qs, vs_real, list(robot.joint_names), arrays)
+
+    def _record(self, k: int, q, v, res, h_norm: float, features, err: float) -> StepRecord:
+        vs = self.scenario.mode == "visual_servoing"
+        return StepRecord(
+            step=k, t=k * self.scenario.dt, q=q.tolist(), v=v.tolist(), mode=self.scenario.mode, run_state="running",
+            qp_status=res.status, orientation_error=float("inf") if vs else err, feature_error=err if vs else 0.0,
+            momentum_norm=float(h_norm), momentum_residual=res.momentum_residual, min_distance=res.min_distance,
+            step_ms=1e3 * sum(res.timing.values()), relaxed=list(res.relaxed),
+            active_pairs=self.controller.active_pairs(),
+            goal_rpy=None if vs else pin.rpy.matrixToRpy(self.target).tolist(),
+            s=features.s.tolist() if vs else None, s_goal=np.asarray(self.target).tolist() if vs else None,
+        )
 
     def _error(self, q: np.ndarray, features: FeatureMeasurement | None) -> float:
         """Error to the target in force: orientation angle (rad) or feature error norm."""

@@ -45,6 +45,7 @@ class LoopSpec:
     timing_window: int = 1000  # periods kept for the statistics
     max_lag_periods: int = 5
     raise_priority: bool = True
+    record_path: str | None = None  # an MCAP file: every step and command, written by a recorder process
 
     def build_session(self):
         from app.config.scenario import load_scenario
@@ -131,7 +132,7 @@ def _raise_priority(niceness: int = -10, fifo_priority: int = 10) -> str:
     return f"nice {os.nice(0)}"
 
 
-def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop) -> None:
+def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, record_queue=None) -> None:
     """The child process: build the session, then step, apply commands and publish until told to stop."""
     channel = LatestValue(channel_name, create=False)
     priority = _raise_priority() if spec.raise_priority else "normal"
@@ -146,6 +147,9 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop) -> No
         channel.close()
         return
     pacer = _Pacer(session.settings.dt, spec.speed, spec.timing_window, spec.max_lag_periods)
+    recorder = record_queue
+    if recorder is not None:
+        recorder.put(_recording_metadata(spec, session))
     seq = 0
     last_id = 0
     last_publish = 0.0
@@ -174,7 +178,10 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop) -> No
             answers = []
             while env is not None:
                 last_id = env.id
+                steps_before = session.steps
                 answers.append(_apply(session, pacer, env))
+                if recorder is not None:
+                    recorder.put(_command_record(session, env, answers[-1], steps_before))
                 try:
                     env = commands.get_nowait()
                 except queue.Empty:
@@ -195,7 +202,8 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop) -> No
             was_stepping = True
             pacer.started_step(now, session.t)
             try:
-                session.advance()
+                if session.advance() and recorder is not None:
+                    recorder.put(session.step_record().pack())
             except Exception as e:  # the loop survives a failed step; the robot is stopped
                 session.run_state = "paused"
                 session.message = f"step failed, paused: {type(e).__name__}: {e}"
@@ -203,6 +211,23 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop) -> No
             publish(time.perf_counter() - last_publish >= min_publish)
     finally:
         channel.close()
+
+
+def _recording_metadata(spec: LoopSpec, session) -> dict:
+    from app.record.metadata import session_metadata
+
+    return session_metadata("session", session.robot.config, session.scenario.data, session.settings,
+                            use_scenario_target=spec.scenario is not None, speed=spec.speed)
+
+
+def _command_record(session, env: cmd.Envelope, reply: cmd.Reply, steps_before: int):
+    from app.record.records import CommandRecord, command_fields
+
+    fields = command_fields(env.command)
+    if isinstance(env.command, cmd.LoadScenario) and reply.ok:
+        fields["scenario_data"] = session.scenario.data  # the file may change: keep what was loaded
+    return CommandRecord(step=steps_before, t=session.t, wall_time=time.time(), sender=env.sender,
+                         name=type(env.command).__name__, fields=fields, ok=reply.ok, message=reply.message)
 
 
 def _apply(session, pacer: _Pacer, env: cmd.Envelope) -> cmd.Reply:
@@ -237,8 +262,14 @@ class LoopProcess:
         self._replies = ctx.Queue()
         self._stop = ctx.Event()
         self._channel = LatestValue()
+        self._recorder = None
+        if self.spec.record_path:
+            from app.record.recorder import RecorderProcess
+
+            self._recorder = RecorderProcess(ctx, self.spec.record_path)
         self._process = ctx.Process(target=_loop_main, name="orbit-teleop-loop",
-                                    args=(self.spec, self._commands, self._replies, self._channel.name, self._stop),
+                                    args=(self.spec, self._commands, self._replies, self._channel.name, self._stop,
+                                          self._recorder.queue if self._recorder else None),
                                     daemon=True)
         self._lock = threading.Lock()
         self._next_id = STARTUP_ID
@@ -354,6 +385,9 @@ class LoopProcess:
         for q in (self._commands, self._replies):
             q.close()
             q.cancel_join_thread()
+        if self._recorder is not None:
+            self._recorder.close()  # after the loop has stopped: everything it queued gets written
+            self._recorder = None
         self._channel.close()
 
 

@@ -30,6 +30,7 @@ from app.config.scenario import Scenario, load_scenario
 from app.control.factory import make_controller
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
+from app.record.records import StepRecord
 from app.runner.run import check_features_in_image, resolve_target
 from app.server import commands as cmd
 from app.server.snapshot import CapsuleView, Snapshot
@@ -111,6 +112,7 @@ class TeleopSession:
         self._seed_targets()
         self.last = None
         self.h = np.zeros(6)
+        self._errors_now = (self.orientation_error(), self.feature_error())
         self.message = ""
 
     def _seed_targets(self) -> None:
@@ -246,8 +248,12 @@ class TeleopSession:
         return "gains " + ", ".join(f"{names[k]}={v:g}" for k, v in values.items())
 
     def _on_LoadScenario(self, c: cmd.LoadScenario) -> str:
-        self._load(load_scenario(c.path), use_target=True)
+        self.load(load_scenario(c.path))
         return self.message
+
+    def load(self, scenario: Scenario) -> None:
+        """A scenario's mode, controller, settings, board and goal; paused at `q_d`."""
+        self._load(scenario, use_target=True)
 
     # --- stepping ----------------------------------------------------------------------------------------------
     def wants_step(self) -> bool:
@@ -277,6 +283,7 @@ class TeleopSession:
         self.steps += 1
         self.features = self.world.features(self.q)
         self.last = res
+        self._errors_now = (self.orientation_error(), self.feature_error())
         self._watch_stall()
         if stopping and self.at_rest():
             self.run_state = "paused"
@@ -315,7 +322,7 @@ class TeleopSession:
         if self.run_state != "running":
             return
         orientation = self.mode == "base_orientation"
-        err = self.orientation_error() if orientation else self.feature_error()
+        err = self._errors_now[0] if orientation else self._errors_now[1]
         tol = self.limits.stall_tolerance_rad if orientation else self.limits.stall_feature_tolerance
         self._errors.append((self.t, err))
         while self._errors and self._errors[0][0] < self.t - self.limits.stall_window_s:
@@ -342,6 +349,22 @@ class TeleopSession:
         if self.mode == "base_orientation":
             return float(np.linalg.norm(pin.log3(self.R_cmd.T @ self.R_goal))) < 1e-9
         return float(np.max(np.abs(self.s_cmd - self.s_goal))) < 1e-12
+
+    def step_record(self) -> StepRecord:
+        """The last step as the recorder keeps it (cheap: copies and the last result, nothing recomputed)."""
+        res = self.last
+        return StepRecord(
+            step=self.steps, t=self.t, q=self.q.copy(), v=self.v.copy(), mode=self.mode,
+            run_state=self.run_state, qp_status="paused" if res is None else res.status,
+            orientation_error=self._errors_now[0], feature_error=self._errors_now[1],
+            momentum_norm=float(np.linalg.norm(self.h)),
+            momentum_residual=0.0 if res is None else res.momentum_residual,
+            min_distance=float("inf") if res is None else res.min_distance,
+            step_ms=0.0 if res is None else 1e3 * sum(res.timing.values()),
+            relaxed=[] if res is None else list(res.relaxed), active_pairs=self.controller.active_pairs(),
+            goal_rpy=pin.rpy.matrixToRpy(self.R_goal), target_rpy=pin.rpy.matrixToRpy(self.R_cmd),
+            s=self.features.s.copy(), s_goal=self.s_goal.copy(), s_cmd=self.s_cmd.copy(),
+        )
 
     def capsule_view(self) -> CapsuleView:
         """Capsule segments, per-pair distances and the closest points of the pairs near `d_activation`

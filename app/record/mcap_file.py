@@ -1,0 +1,214 @@
+"""The MCAP layout of a session, and its writer and tolerant reader.
+
+Channels (JSON messages, JSON schemas, log time = simulation time in ns):
+- `/robot/state` and `/metrics`: one `StepRecord` per control step (state and metrics in one message, so a
+  replay reads one stream);
+- `/operator/command`: every command the loop received, when and at which step it took effect, and its reply;
+- `/tf`: the floating base pose as a `foxglove.FrameTransform` (world -> base), so Foxglove shows the motion.
+A metadata record `orbit-teleop` holds the robot, scenario, settings, package versions and git revision.
+
+Crash safety: the writer finishes the chunk in progress and flushes the file at least every `flush_s` seconds, so
+a killed process loses at most that much; `recover` rewrites such a file with its summary and index.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from app.record.records import CommandRecord, StepRecord
+
+STEP_TOPIC = "/robot/state"
+COMMAND_TOPIC = "/operator/command"
+TF_TOPIC = "/tf"
+METADATA_NAME = "orbit-teleop"
+PROFILE = "orbit-teleop"
+
+_NUMBERS = {"type": "array", "items": {"type": ["number", "null"]}}
+_POINTS = {"type": ["array", "null"], "items": {"type": "array", "items": {"type": "number"}}}
+STEP_SCHEMA = {
+    "title": "orbit_teleop.StepRecord",
+    "type": "object",
+    "properties": {
+        "step": {"type": "integer"}, "t": {"type": "number"}, "q": _NUMBERS, "v": _NUMBERS,
+        "mode": {"type": "string"}, "run_state": {"type": "string"}, "qp_status": {"type": "string"},
+        "orientation_error": {"type": ["number", "null"]}, "feature_error": {"type": ["number", "null"]},
+        "momentum_norm": {"type": "number"}, "momentum_residual": {"type": "number"},
+        "min_distance": {"type": ["number", "null"]}, "step_ms": {"type": "number"},
+        "relaxed": {"type": "array", "items": {"type": "string"}},
+        "active_pairs": {"type": "array", "items": {"type": "string"}},
+        "goal_rpy": {"type": ["array", "null"]}, "target_rpy": {"type": ["array", "null"]},
+        "s": _POINTS, "s_goal": _POINTS, "s_cmd": _POINTS,
+    },
+}
+COMMAND_SCHEMA = {
+    "title": "orbit_teleop.CommandRecord",
+    "type": "object",
+    "properties": {
+        "step": {"type": "integer"}, "t": {"type": "number"}, "wall_time": {"type": "number"},
+        "sender": {"type": "string"}, "name": {"type": "string"}, "fields": {"type": "object"},
+        "ok": {"type": "boolean"}, "message": {"type": "string"},
+    },
+}
+TF_SCHEMA = {  # foxglove.FrameTransform, JSON encoding
+    "title": "foxglove.FrameTransform",
+    "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
+        "parent_frame_id": {"type": "string"}, "child_frame_id": {"type": "string"},
+        "translation": {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}},
+        "rotation": {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}},
+    },
+}
+
+
+class RecordingError(ValueError):
+    """A file that is not a readable Orbit Teleop recording; the message says what is wrong with it."""
+
+
+class SessionWriter:
+    def __init__(self, path: str | Path, metadata: dict, flush_s: float = 1.0, chunk_size: int = 4 << 20):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")  # closed in close()
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library="orbit-teleop")
+        self._channels = {}
+        for topic, schema in ((STEP_TOPIC, STEP_SCHEMA), (COMMAND_TOPIC, COMMAND_SCHEMA), (TF_TOPIC, TF_SCHEMA)):
+            sid = self._writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(topic, "json", sid)
+        self._writer.add_metadata(METADATA_NAME, {"json": json.dumps(metadata)})
+        self._flush_s = flush_s
+        self._last_flush = time.monotonic()
+        self._seq = 0
+        self.steps = 0
+        self._writer.flush()
+
+    def _add(self, topic: str, t: float, payload: dict) -> None:
+        ns = round(t * 1e9)
+        self._seq += 1
+        self._writer.add_message(self._channels[topic], log_time=ns, publish_time=ns, sequence=self._seq,
+                                 data=json.dumps(payload, allow_nan=False).encode())
+
+    def step(self, rec: StepRecord) -> None:
+        self._add(STEP_TOPIC, rec.t, rec.to_json())
+        ns = round(rec.t * 1e9)
+        q = rec.q
+        self._add(TF_TOPIC, rec.t, {
+            "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
+            "parent_frame_id": "world", "child_frame_id": "base",
+            "translation": {"x": q[0], "y": q[1], "z": q[2]},
+            "rotation": {"x": q[3], "y": q[4], "z": q[5], "w": q[6]},
+        })
+        self.steps += 1
+        self.maybe_flush()
+
+    def command(self, rec: CommandRecord) -> None:
+        self._add(COMMAND_TOPIC, rec.t, rec.to_json())
+        self.maybe_flush()
+
+    def maybe_flush(self) -> None:
+        now = time.monotonic()
+        if now - self._last_flush >= self._flush_s:
+            self._writer.flush()
+            self._last_flush = now
+
+    def close(self) -> None:
+        if self._file.closed:
+            return
+        self._writer.finish()
+        self._file.close()
+
+
+@dataclass
+class Recording:
+    metadata: dict
+    steps: list[StepRecord]
+    commands: list[dict]
+    complete: bool  # the file had its summary (closed properly)
+    problem: str = ""  # what was wrong, if it is not complete
+    other_topics: dict[str, int] = field(default_factory=dict)
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Everything readable in `path`. A file cut short (killed writer) yields what was flushed, with `complete`
+    False and `problem` saying so; a file that is not an Orbit Teleop MCAP raises RecordingError."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise RecordingError(f"{path}: cannot read: {e.strerror or e}") from None
+    if not data.startswith(b"\x89MCAP0\r\n"):
+        raise RecordingError(f"{path}: not an MCAP file (bad magic)")
+    metadata, steps, commands, other = None, [], [], {}
+    complete, problem = True, ""
+    channels: dict[int, Channel] = {}
+    reader = StreamReader(io.BytesIO(data), skip_magic=False)
+    try:
+        for record in reader.records:
+            if isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                topic = channels[record.channel_id].topic if record.channel_id in channels else "?"
+                try:
+                    payload = json.loads(record.data)
+                except ValueError:
+                    problem = problem or f"a message on {topic} is not JSON"
+                    continue
+                if topic == STEP_TOPIC:
+                    steps.append(StepRecord.from_json(payload))
+                elif topic == COMMAND_TOPIC:
+                    commands.append(payload)
+                else:
+                    other[topic] = other.get(topic, 0) + 1
+            elif type(record).__name__ == "Metadata" and record.name == METADATA_NAME:
+                metadata = json.loads(record.metadata.get("json", "{}"))
+            elif type(record).__name__ == "Footer":
+                break
+    except (McapError, EOFError, ValueError, KeyError, IndexError) as e:
+        complete = False
+        why = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+        problem = f"the file ends early or is damaged after {len(steps)} steps ({why})"
+    if complete and not data.endswith(b"\x89MCAP0\r\n"):
+        complete = False
+        problem = problem or f"the file has no summary (the writer did not close it); {len(steps)} steps readable"
+    if metadata is None:
+        raise RecordingError(f"{path}: an MCAP file without Orbit Teleop metadata (not a session recording)")
+    return Recording(metadata, steps, commands, complete, problem, other)
+
+
+def recover(path: str | Path, out: str | Path) -> Recording:
+    """Rewrites what is readable in `path` as a complete file `out` (with summary and index)."""
+    rec = read_recording(path)
+    writer = SessionWriter(out, rec.metadata, flush_s=3600.0)
+    cmds = sorted(rec.commands, key=lambda c: c["t"])
+    k = 0
+    for step in rec.steps:
+        while k < len(cmds) and cmds[k]["t"] <= step.t:
+            writer.command(CommandRecord(**cmds[k]))
+            k += 1
+        writer.step(step)
+    for c in cmds[k:]:
+        writer.command(CommandRecord(**c))
+    writer.close()
+    return rec
+
+
+def check_indexed(path: str | Path) -> int:
+    """The message count from the file's summary (raises if it has none): what a seeking reader sees."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    if summary is None or summary.statistics is None:
+        raise RecordingError(f"{path}: no summary")
+    return summary.statistics.message_count
+
+

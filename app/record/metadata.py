@@ -1,0 +1,53 @@
+"""The metadata record of a session: enough to rebuild it (robot, scenario data, settings) and to know where it
+came from (package versions, git revision)."""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+import subprocess
+import time
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+
+PACKAGES = ("pin", "placo", "coal", "daqp", "numpy", "viser", "mcap", "orbit-teleop")
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def git_revision() -> str:
+    try:
+        out = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+    rev = out.stdout.strip() or "unknown"
+    return rev + ("+dirty" if dirty else "")
+
+
+def versions() -> dict[str, str]:
+    out = {}
+    for name in PACKAGES:
+        try:
+            out[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def session_metadata(kind: str, robot_config, scenario_data: dict, settings, **extra) -> dict:
+    """`kind` is "scenario" (a headless run) or "session" (the server loop)."""
+    return {
+        "kind": kind,
+        "format": 1,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "robot": robot_config.name,
+        "robot_config_dir": str(robot_config.directory),
+        "scenario_data": scenario_data,
+        "settings": {k: v for k, v in dataclasses.asdict(settings).items()},
+        "versions": versions(),
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "git_revision": git_revision(),
+        **extra,
+    }

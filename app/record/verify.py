@@ -1,0 +1,112 @@
+"""`replay --verify`: re-run the controller from what a recording says and compare with what it recorded.
+
+A headless run ("scenario") is re-run from its scenario data. A server session ("session") is rebuilt and fed
+its accepted operator commands at the control steps where they took effect, stepping in between exactly as many
+times as the recording did. The run is deterministic (fixed dt, no clock in the session, floats stored exactly),
+so on the same machine and versions the trajectories are bit-identical; otherwise the largest difference is
+reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.config.scenario import parse_scenario
+from app.record.mcap_file import Recording, RecordingError
+from app.record.records import StepRecord, command_from_record
+
+LOOP_ONLY = ("SetSpeed",)  # commands the loop applies itself: they change pacing, not the trajectory
+
+
+@dataclass
+class Verification:
+    steps_recorded: int
+    steps_replayed: int
+    identical: bool
+    max_q_difference: float
+    max_v_difference: float
+    first_difference_step: int | None
+    note: str = ""
+
+    def describe(self) -> str:
+        if self.identical:
+            return f"identical: {self.steps_replayed} steps, q and v bit for bit"
+        where = f", first at step {self.first_difference_step}" if self.first_difference_step is not None else ""
+        return (f"DIFFERENT: {self.steps_replayed} steps replayed of {self.steps_recorded} recorded; max |dq| "
+                f"{self.max_q_difference:.3e}, max |dv| {self.max_v_difference:.3e}{where}. {self.note}").strip()
+
+
+def verify(rec: Recording) -> Verification:
+    kind = rec.metadata.get("kind")
+    if kind == "scenario":
+        replayed = _replay_scenario(rec)
+    elif kind == "session":
+        replayed = _replay_session(rec)
+    else:
+        raise RecordingError(f"unknown recording kind {kind!r}")
+    if not rec.complete:  # what was flushed is a prefix of the run: compare that prefix
+        return _compare(rec.steps, replayed[: len(rec.steps)], f"(incomplete recording: {rec.problem})")
+    return _compare(rec.steps, replayed, "")
+
+
+def _replay_scenario(rec: Recording) -> list[StepRecord]:
+    from app.runner.run import ScenarioRunner
+
+    scenario = parse_scenario(rec.metadata["scenario_data"], source="recording")
+    out: list[StepRecord] = []
+    ScenarioRunner(scenario).run(observer=out.append)
+    return out
+
+
+def _replay_session(rec: Recording) -> list[StepRecord]:
+    from app.server.session import TeleopSession
+
+    meta = rec.metadata
+    session = TeleopSession(parse_scenario(meta["scenario_data"], source="recording"),
+                            use_scenario_target=bool(meta.get("use_scenario_target")))
+    out: list[StepRecord] = []
+    total = len(rec.steps)
+
+    def step_to(n: int) -> bool:
+        while session.steps < n and len(out) < total:
+            if not session.wants_step():
+                return False
+            session.advance()
+            out.append(session.step_record())
+        return True
+
+    for c in rec.commands:
+        if not c["ok"] or c["name"] in LOOP_ONLY:
+            continue
+        if not step_to(c["step"]):
+            break
+        if len(out) >= total:
+            break
+        if c["name"] == "LoadScenario" and "scenario_data" in c["fields"]:
+            session.load(parse_scenario(c["fields"]["scenario_data"], source="recording"))
+        else:
+            session.apply(command_from_record(c), c["sender"])
+    while len(out) < total and session.wants_step():
+        session.advance()
+        out.append(session.step_record())
+    return out
+
+
+def _compare(recorded: list[StepRecord], replayed: list[StepRecord], note: str) -> Verification:
+    n = min(len(recorded), len(replayed))
+    dq = dv = 0.0
+    first = None
+    for k in range(n):
+        a, b = recorded[k], replayed[k]
+        qa, qb = np.asarray(a.q), np.asarray(b.q)
+        va, vb = np.asarray(a.v), np.asarray(b.v)
+        if qa.shape != qb.shape or va.shape != vb.shape:
+            return Verification(len(recorded), len(replayed), False, np.inf, np.inf, k + 1, "state sizes differ")
+        if first is None and (not np.array_equal(qa, qb) or not np.array_equal(va, vb)):
+            first = k + 1
+        dq = max(dq, float(np.max(np.abs(qa - qb))))
+        dv = max(dv, float(np.max(np.abs(va - vb))))
+    identical = first is None and len(recorded) == len(replayed)
+    return Verification(len(recorded), len(replayed), identical, dq, dv, first, note)

@@ -1,0 +1,150 @@
+"""Recordings: a run recorded to MCAP replays bit for bit; a killed recording opens and recovers; damaged or
+foreign files get clear errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from app.cli import main
+from app.record.mcap_file import (
+    COMMAND_TOPIC,
+    STEP_TOPIC,
+    TF_TOPIC,
+    RecordingError,
+    SessionWriter,
+    check_indexed,
+    read_recording,
+    recover,
+)
+from app.record.verify import verify
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rec")
+    path = d / "yaw.mcap"
+    assert main(["run", "scenarios/g1_yaw_90.toml", "--out", str(d / "out"), "--quiet", "--set", "duration_s=30",
+                 "--record", str(path)]) == 0
+    return path
+
+
+def test_a_recorded_run_replays_identically(recorded, capsys):
+    rec = read_recording(recorded)
+    assert rec.complete and len(rec.steps) == 3000
+    assert rec.metadata["kind"] == "scenario" and rec.metadata["robot"] == "g1"
+    assert rec.metadata["versions"]["pin"] and rec.metadata["git_revision"]
+    assert rec.other_topics[TF_TOPIC] == 3000
+    assert check_indexed(recorded) == 6000
+    assert main(["replay", str(recorded), "--verify"]) == 0
+    assert "identical: 3000 steps" in capsys.readouterr().out
+    size_mb_per_min = recorded.stat().st_size / 1e6 * 60 / 30
+    assert size_mb_per_min < 15
+
+
+def test_verify_sees_a_different_run(recorded, tmp_path):
+    rec = read_recording(recorded)
+    rec.metadata["scenario_data"]["k_posture"] = 2.0
+    result = verify(rec)
+    assert not result.identical and result.max_q_difference > 0 and result.first_difference_step is not None
+    assert "DIFFERENT" in result.describe()
+
+
+def test_a_truncated_file_reads_what_was_flushed_and_recovers(recorded, tmp_path, capsys):
+    full = read_recording(recorded)
+    path = tmp_path / "chunked.mcap"
+    w = SessionWriter(path, full.metadata, chunk_size=64 << 10)  # many chunks, as a long session has
+    for step in full.steps:
+        w.step(step)
+    w.close()
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    rec = read_recording(cut)
+    assert not rec.complete and ("early" in rec.problem or "summary" in rec.problem)
+    assert 0 < len(rec.steps) < 3000
+    assert main(["replay", str(cut), "--verify"]) == 0, "the readable prefix replays identically"
+    assert "ends early" in capsys.readouterr().err
+    assert main(["recover", str(cut)]) == 0
+    fixed = read_recording(cut)
+    assert fixed.complete and len(fixed.steps) == len(rec.steps)
+    assert check_indexed(cut) == 2 * len(rec.steps)
+
+
+def test_foreign_and_damaged_files_get_clear_errors(tmp_path, capsys):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(os.urandom(2000))
+    with pytest.raises(RecordingError, match="not an MCAP"):
+        read_recording(junk)
+    assert main(["replay", str(junk), "--verify"]) == 2
+    assert "not an MCAP" in capsys.readouterr().err
+    from mcap.writer import Writer
+
+    foreign = tmp_path / "foreign.mcap"
+    with open(foreign, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.finish()
+    with pytest.raises(RecordingError, match="without Orbit Teleop metadata"):
+        read_recording(foreign)
+    assert main(["replay", str(tmp_path / "missing.mcap"), "--verify"]) == 2
+    assert "cannot read" in capsys.readouterr().err
+
+
+def test_sigkill_during_a_served_session_loses_at_most_the_last_second(tmp_path):
+    """A session recorded by the loop's recorder process; the whole process group killed mid-run."""
+    path = tmp_path / "killed.mcap"
+    script = textwrap.dedent(f"""
+        import sys, time
+        from app.server import commands as cmd
+        from app.server.loop import LoopProcess, LoopSpec
+        if __name__ == "__main__":
+            lp = LoopProcess(LoopSpec(robot="g1", speed=2.0, record_path={str(path)!r})).start()
+            lp.request(cmd.SetOrientationTarget((0.0, 0.3, 0.8)))
+            lp.request(cmd.Start())
+            while True:
+                print(lp.latest().steps, flush=True)
+                time.sleep(0.05)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, start_new_session=True,
+                            cwd=os.getcwd())
+    last = 0
+    deadline = time.monotonic() + 60
+    while last < 600 and time.monotonic() < deadline and proc.poll() is None:
+        line = proc.stdout.readline()
+        if line.strip().isdigit():
+            last = int(line)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(10)
+    assert last >= 600, "the session did not run"
+    rec = read_recording(path)
+    assert not rec.complete
+    assert len(rec.steps) >= last - 2 * 100 * 1.2, (len(rec.steps), last)  # 1 s flushes at 2x speed, 100 Hz
+    assert [c["name"] for c in rec.commands][:2] == ["SetOrientationTarget", "Start"]
+    assert verify(rec).identical
+    recover(path, tmp_path / "fixed.mcap")
+    assert read_recording(tmp_path / "fixed.mcap").complete
+
+
+def test_writer_output_is_plain_json_on_named_topics(tmp_path):
+    from app.record.records import StepRecord
+
+    w = SessionWriter(tmp_path / "x.mcap", {"kind": "scenario"})
+    w.step(StepRecord(step=1, t=0.01, q=[0.1] * 7, v=[0.0] * 6, mode="base_orientation", run_state="running",
+                      qp_status="ok", orientation_error=0.1, feature_error=0.0, momentum_norm=0.0,
+                      momentum_residual=0.0, min_distance=float("inf"), step_ms=0.2))
+    w.close()
+    from mcap.reader import make_reader
+
+    with open(tmp_path / "x.mcap", "rb") as f:
+        topics = {ch.topic: json.loads(msg.data) for _, ch, msg in make_reader(f).iter_messages()}
+    assert set(topics) == {STEP_TOPIC, TF_TOPIC}
+    assert topics[STEP_TOPIC]["min_distance"] is None and topics[TF_TOPIC]["child_frame_id"] == "base"
+    assert COMMAND_TOPIC != STEP_TOPIC
