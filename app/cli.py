@@ -92,19 +92,19 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     check_speed(args.speed)
     if not 0 < args.port < 65536:
         raise ConfigError("--port", f"must be in 1..65535, got {args.port}")
+    import time
+
+    record_dir = Path(args.record_dir or "sessions")
+    try:
+        record_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError("--record-dir", f"cannot create {record_dir}: {e.strerror or e}") from None
     record_path = None
     if args.record_dir:
-        import time
-
-        record_dir = Path(args.record_dir)
-        try:
-            record_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise ConfigError("--record-dir", f"cannot create {record_dir}: {e.strerror or e}") from None
         record_path = str(record_dir / time.strftime("session-%Y%m%d-%H%M%S.mcap"))
         print(f"orbit-teleop: recording to {record_path}", file=sys.stderr)
     spec = LoopSpec(robot=args.robot, scenario=args.scenario, overrides=tuple(args.set), speed=args.speed,
-                    record_path=record_path)
+                    record_dir=str(record_dir), record_path=record_path)
     if args.host not in LOOPBACK:
         print(f"orbit-teleop: warning: serving on {args.host}: anyone who can reach this address on the network "
               "can drive the robot", file=sys.stderr)
@@ -197,7 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--speed", type=float, default=1.0, help="simulation time per wall-clock time")
     serve.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override a scenario key, e.g. --set dt=0.002 --set lambda=2")
-    serve.add_argument("--record-dir", metavar="DIR", help="record the session to DIR/session-<time>.mcap")
+    serve.add_argument("--record-dir", metavar="DIR",
+                       help="record the whole session to DIR/session-<time>.mcap (without it, the Record button "
+                            "writes to ./sessions)")
     serve.set_defaults(func=_cmd_serve)
 
     replay = sub.add_parser("replay", help="check a recording: --verify re-runs it and compares")

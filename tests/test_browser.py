@@ -30,10 +30,11 @@ def free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def app():
+def app(tmp_path_factory):
     from app.ui.app import TeleopApp
 
-    teleop = TeleopApp(LoopSpec(robot="g1", speed=1.0), port=free_port())
+    teleop = TeleopApp(LoopSpec(robot="g1", speed=1.0, record_dir=str(tmp_path_factory.mktemp("sessions"))),
+                       port=free_port())
     yield teleop
     teleop.close()
 
@@ -238,3 +239,32 @@ def test_drag_a_feature_marker_and_servo(app, page):
     s = app.loop.latest()
     assert s.min_distance >= s.gains["d_s"] - 1e-3
     page.screenshot(path=str(ARTIFACTS / "04_servoing.png"))
+
+
+def test_record_a_session_download_it_and_replay_it_identically(app, page):
+    from app.record.mcap_file import read_recording
+    from app.record.verify import verify
+
+    take_control(app, page)
+    page.get_by_role("button", name="Record").click()
+    wait_until(lambda: app.loop.latest().recording != "", timeout=10, what="recording")
+    mode = field(page, "Mode")
+    mode.click()
+    page.get_by_role("option", name="Base orientation").click()
+    wait_until(lambda: app.loop.latest().mode == "base_orientation", timeout=10, what="orientation mode")
+    field(page, "Target yaw (deg)").fill("-20")
+    wait_until(lambda: abs(np.degrees(app.loop.latest().goal_rpy[2]) + 20.0) < 1e-9, timeout=10, what="the goal")
+    if app.loop.latest().run_state != "running":
+        page.get_by_role("button", name="Start").click()
+    t0 = app.loop.latest().t
+    wait_until(lambda: app.loop.latest().t > t0 + 2.0, timeout=30, what="two seconds recorded")
+    with page.expect_download(timeout=30_000) as download:
+        page.get_by_role("button", name="Stop recording").click()
+    path = ARTIFACTS / "ui_session.mcap"
+    download.value.save_as(path)
+    rec = read_recording(path)
+    assert rec.complete and len(rec.steps) >= 200 and rec.metadata["kind"] == "session"
+    names = [c["name"] for c in rec.commands]
+    assert "SetMode" in names and "SetOrientationTarget" in names
+    result = verify(rec)
+    assert result.identical, result.describe()

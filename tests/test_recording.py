@@ -148,3 +148,40 @@ def test_writer_output_is_plain_json_on_named_topics(tmp_path):
     assert set(topics) == {STEP_TOPIC, TF_TOPIC}
     assert topics[STEP_TOPIC]["min_distance"] is None and topics[TF_TOPIC]["child_frame_id"] == "base"
     assert COMMAND_TOPIC != STEP_TOPIC
+
+
+def test_a_recording_started_mid_session_replays_from_its_prelude(tmp_path):
+    from app.server import commands as cmd
+    from app.server.loop import LoopProcess, LoopSpec
+
+    with LoopProcess(LoopSpec(robot="g1", speed=5.0, record_dir=str(tmp_path))) as lp:
+        assert lp.request(cmd.SetOrientationTarget((0.0, 0.2, 0.6))).ok
+        assert lp.request(cmd.Start()).ok
+        lp.wait_for(lambda s: s.t > 1.0)
+        assert lp.request(cmd.SetGains(k_posture=2.0)).ok
+        assert lp.request(cmd.Pause()).ok
+        assert lp.request(cmd.Step(7)).ok
+        reply = lp.request(cmd.StartRecording("mid"))
+        assert reply.ok and reply.message.endswith("mid.mcap"), reply.message
+        assert lp.latest().recording.endswith("mid.mcap")
+        assert not lp.request(cmd.StartRecording("../escape")).ok
+        assert lp.request(cmd.Start()).ok
+        lp.wait_for(lambda s: s.t > 2.0)
+        assert lp.request(cmd.SetOrientationTarget((0.0, 0.0, -0.4))).ok
+        assert lp.request(cmd.Reset()).ok
+        assert lp.request(cmd.SetOrientationTarget((0.0, 0.0, 0.4))).ok
+        assert lp.request(cmd.Start()).ok
+        lp.wait_for(lambda s: s.t > 1.0)
+        assert lp.request(cmd.StopRecording()).ok
+        deadline = time.monotonic() + 20
+        done = []
+        while not done and time.monotonic() < deadline:
+            done = lp.finished_recordings()
+            time.sleep(0.05)
+    path, ok, _ = done[0]
+    assert ok and path.endswith("mid.mcap")
+    rec = read_recording(path)
+    assert rec.complete and rec.metadata["start_step"] > 100 and len(rec.metadata["prelude"]) >= 4
+    assert rec.commands[0]["name"] == "StartRecording"
+    result = verify(rec)
+    assert result.identical, result.describe()

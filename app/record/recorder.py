@@ -1,8 +1,8 @@
 """The recorder process: it drains a lossless queue of step and command records from the loop and writes them
 to MCAP, so that writing and compressing never run on the loop's time. It only observes.
 
-The queue's first item is the session's metadata (the loop knows it once the session is built); then records,
-until `STOP`.
+Queue items: `("open", path, metadata)` starts a file, then packed steps (tuples) and `CommandRecord`s, then
+`("close",)` finishes it (and its path is reported on `finished`); `STOP` ends the process.
 """
 
 from __future__ import annotations
@@ -16,53 +16,71 @@ from app.record.records import CommandRecord, StepRecord
 STOP = "stop"
 
 
-def _recorder_main(path: str, items, done) -> None:
+def _recorder_main(items, finished) -> None:
+    writer = None
     try:
         while True:
             try:
-                metadata = items.get(timeout=1.0)
-                break
+                item = items.get(timeout=0.5)
             except queue.Empty:
-                continue
-        if metadata == STOP:
-            return
-        writer = SessionWriter(path, metadata)
-        try:
-            while True:
-                try:
-                    item = items.get(timeout=0.5)
-                except queue.Empty:
+                if writer is not None:
                     writer.maybe_flush()
-                    continue
-                if item == STOP:
-                    break
-                if isinstance(item, tuple):
-                    writer.step(StepRecord.unpack(item))
-                elif isinstance(item, StepRecord):
-                    writer.step(item)
-                elif isinstance(item, CommandRecord):
-                    writer.command(item)
-        finally:
-            writer.close()
+                continue
+            if item == STOP:
+                break
+            if isinstance(item, tuple) and item and item[0] == "open":
+                if writer is not None:
+                    writer.close()
+                    finished.put((str(writer.path), True, f"{writer.steps} steps"))
+                try:
+                    writer = SessionWriter(item[1], item[2])
+                except OSError as e:
+                    finished.put((item[1], False, f"cannot write: {e.strerror or e}"))
+                    writer = None
+            elif isinstance(item, tuple) and item and item[0] == "close":
+                if writer is not None:
+                    writer.close()
+                    finished.put((str(writer.path), True, f"{writer.steps} steps"))
+                    writer = None
+            elif writer is None:
+                continue
+            elif isinstance(item, tuple):
+                writer.step(StepRecord.unpack(item))
+            elif isinstance(item, CommandRecord):
+                writer.command(item)
     finally:
-        done.set()
+        if writer is not None:
+            writer.close()
+            finished.put((str(writer.path), True, f"{writer.steps} steps"))
 
 
 class RecorderProcess:
     """Started by the loop's owner (a daemonic loop process may not start processes); the loop `put`s into
     `queue`. Nothing is dropped: the queue is unbounded, and `close` waits until everything queued is on disk."""
 
-    def __init__(self, ctx, path: str | Path):
-        self.path = Path(path)
+    def __init__(self, ctx):
         self.queue = ctx.Queue()
-        self._done = ctx.Event()
-        self._process = ctx.Process(target=_recorder_main, args=(str(path), self.queue, self._done),
+        self.finished = ctx.Queue()
+        self._process = ctx.Process(target=_recorder_main, args=(self.queue, self.finished),
                                     name="orbit-teleop-recorder", daemon=True)
         self._process.start()
 
     def close(self, timeout: float = 60.0) -> None:
         self.queue.put(STOP)
-        self._done.wait(timeout)
-        self._process.join(5.0)
+        self._process.join(timeout)
         if self._process.is_alive():
             self._process.kill()
+
+
+def recording_name(name: str) -> str:
+    """A file name for the record directory (no directories, `.mcap` added)."""
+    from app.config.errors import ConfigError
+
+    name = name.strip()
+    if not name:
+        import time
+
+        return time.strftime("session-%Y%m%d-%H%M%S.mcap")
+    if Path(name).name != name or name.startswith("."):
+        raise ConfigError("StartRecording", f"{name!r} must be a plain file name")
+    return name if name.endswith(".mcap") else name + ".mcap"

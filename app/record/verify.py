@@ -17,7 +17,7 @@ from app.config.scenario import parse_scenario
 from app.record.mcap_file import Recording, RecordingError
 from app.record.records import StepRecord, command_from_record
 
-LOOP_ONLY = ("SetSpeed",)  # commands the loop applies itself: they change pacing, not the trajectory
+LOOP_ONLY = ("SetSpeed", "StartRecording", "StopRecording")  # the loop's own: pacing and files, not the motion
 
 
 @dataclass
@@ -68,29 +68,36 @@ def _replay_session(rec: Recording) -> list[StepRecord]:
                             use_scenario_target=bool(meta.get("use_scenario_target")))
     out: list[StepRecord] = []
     total = len(rec.steps)
+    collect = False
 
     def step_to(n: int) -> bool:
-        while session.steps < n and len(out) < total:
+        while session.steps < n and (not collect or len(out) < total):
             if not session.wants_step():
                 return False
             session.advance()
-            out.append(session.step_record())
+            if collect:
+                out.append(session.step_record())
         return True
 
-    for c in rec.commands:
-        if not c["ok"] or c["name"] in LOOP_ONLY:
-            continue
-        if not step_to(c["step"]):
-            break
-        if len(out) >= total:
-            break
-        if c["name"] == "LoadScenario" and "scenario_data" in c["fields"]:
-            session.load(parse_scenario(c["fields"]["scenario_data"], source="recording"))
-        else:
-            session.apply(command_from_record(c), c["sender"])
-    while len(out) < total and session.wants_step():
-        session.advance()
-        out.append(session.step_record())
+    def feed(commands) -> bool:
+        for c in commands:
+            if not c["ok"] or c["name"] in LOOP_ONLY:
+                continue
+            if not step_to(c["step"]) or (collect and len(out) >= total):
+                return False
+            if c["name"] == "LoadScenario" and "scenario_data" in c["fields"]:
+                session.load(parse_scenario(c["fields"]["scenario_data"], source="recording"))
+            else:
+                session.apply(command_from_record(c), c["sender"])
+        return True
+
+    # The state the recording began in: the commands since the loop started, and the steps up to then.
+    if feed(meta.get("prelude", [])) and step_to(meta.get("start_step", 0)):
+        collect = True
+        feed(rec.commands)
+        while len(out) < total and session.wants_step():
+            session.advance()
+            out.append(session.step_record())
     return out
 
 

@@ -97,6 +97,19 @@ class ClientGone:
 
 
 @dataclass(frozen=True)
+class StartRecording:
+    """Record from now on into the loop's record directory (`name`: a file name, default session-<time>.mcap).
+    The recording carries the commands since the loop started, so a replay can rebuild the state it began in."""
+
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class StopRecording:
+    pass
+
+
+@dataclass(frozen=True)
 class Envelope:
     """A command as it crosses the process boundary: who sent it, and an id to answer."""
 

@@ -20,6 +20,7 @@ import time
 import traceback
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -45,7 +46,8 @@ class LoopSpec:
     timing_window: int = 1000  # periods kept for the statistics
     max_lag_periods: int = 5
     raise_priority: bool = True
-    record_path: str | None = None  # an MCAP file: every step and command, written by a recorder process
+    record_dir: str | None = None  # where StartRecording writes; None: recording off
+    record_path: str | None = None  # record from the start into this file (its directory is the record dir)
 
     def build_session(self):
         from app.config.scenario import load_scenario
@@ -147,9 +149,9 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
         channel.close()
         return
     pacer = _Pacer(session.settings.dt, spec.speed, spec.timing_window, spec.max_lag_periods)
-    recorder = record_queue
-    if recorder is not None:
-        recorder.put(_recording_metadata(spec, session))
+    recorder = _LoopRecorder(record_queue, spec, session) if record_queue is not None else None
+    if recorder is not None and spec.record_path:
+        session.recording = recorder.start(spec.record_path)
     seq = 0
     last_id = 0
     last_publish = 0.0
@@ -179,9 +181,9 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
             while env is not None:
                 last_id = env.id
                 steps_before = session.steps
-                answers.append(_apply(session, pacer, env))
+                answers.append(_apply(session, pacer, env, recorder))
                 if recorder is not None:
-                    recorder.put(_command_record(session, env, answers[-1], steps_before))
+                    recorder.command(_command_record(session, env, answers[-1], steps_before))
                 try:
                     env = commands.get_nowait()
                 except queue.Empty:
@@ -202,22 +204,53 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
             was_stepping = True
             pacer.started_step(now, session.t)
             try:
-                if session.advance() and recorder is not None:
-                    recorder.put(session.step_record().pack())
+                if session.advance() and recorder is not None and recorder.path:
+                    recorder.queue.put(session.step_record().pack())
             except Exception as e:  # the loop survives a failed step; the robot is stopped
                 session.run_state = "paused"
                 session.message = f"step failed, paused: {type(e).__name__}: {e}"
                 was_stepping = False
             publish(time.perf_counter() - last_publish >= min_publish)
     finally:
+        if recorder is not None and recorder.path:
+            recorder.stop()
         channel.close()
 
 
-def _recording_metadata(spec: LoopSpec, session) -> dict:
-    from app.record.metadata import session_metadata
+class _LoopRecorder:
+    """The loop's side of recording: the accepted commands since the loop started (the prelude a replay needs
+    to rebuild the state a recording begins in) and the feed to the recorder process."""
 
-    return session_metadata("session", session.robot.config, session.scenario.data, session.settings,
-                            use_scenario_target=spec.scenario is not None, speed=spec.speed)
+    def __init__(self, queue, spec: LoopSpec, session):
+        self.queue, self.spec, self.session = queue, spec, session
+        self.initial_scenario = session.scenario.data
+        self.log: list[dict] = []
+        self.path = ""
+
+    def command(self, rec) -> None:
+        if rec.ok and rec.name not in ("StartRecording", "StopRecording"):
+            self.log.append(rec.to_json())
+        if self.path:
+            self.queue.put(rec)
+
+    def start(self, path: str) -> str:
+        from app.record.metadata import session_metadata
+
+        s = self.session
+        meta = session_metadata("session", s.robot.config, self.initial_scenario, s.settings,
+                                use_scenario_target=self.spec.scenario is not None, speed=self.spec.speed,
+                                prelude=list(self.log), start_step=s.steps)
+        if self.path:
+            self.stop()
+        self.queue.put(("open", path, meta))
+        self.path = path
+        return path
+
+    def stop(self) -> str:
+        path, self.path = self.path, ""
+        if path:
+            self.queue.put(("close",))
+        return path
 
 
 def _command_record(session, env: cmd.Envelope, reply: cmd.Reply, steps_before: int):
@@ -230,10 +263,24 @@ def _command_record(session, env: cmd.Envelope, reply: cmd.Reply, steps_before: 
                          name=type(env.command).__name__, fields=fields, ok=reply.ok, message=reply.message)
 
 
-def _apply(session, pacer: _Pacer, env: cmd.Envelope) -> cmd.Reply:
+def _apply(session, pacer: _Pacer, env: cmd.Envelope, recorder: _LoopRecorder | None = None) -> cmd.Reply:
     c = env.command
     try:
-        if isinstance(c, cmd.SetSpeed):
+        if isinstance(c, (cmd.StartRecording, cmd.StopRecording)):
+            session.check_sender(env.sender, type(c).__name__)
+            if recorder is None:
+                raise ConfigError(type(c).__name__, "recording is off (start the app with a record directory)")
+            if isinstance(c, cmd.StopRecording):
+                path = recorder.stop()
+                message = f"recording stopped: {path}" if path else "not recording"
+            else:
+                from app.record.recorder import recording_name
+
+                path = str(Path(recorder.spec.record_dir or Path(recorder.spec.record_path).parent)
+                           / recording_name(c.name))
+                message = f"recording to {recorder.start(path)}"
+            session.recording = recorder.path
+        elif isinstance(c, cmd.SetSpeed):
             session.check_sender(env.sender, "SetSpeed")
             pacer.set_speed(check_speed(c.factor))
             message = f"speed x{pacer.speed:g}"
@@ -263,10 +310,10 @@ class LoopProcess:
         self._stop = ctx.Event()
         self._channel = LatestValue()
         self._recorder = None
-        if self.spec.record_path:
+        if self.spec.record_path or self.spec.record_dir:
             from app.record.recorder import RecorderProcess
 
-            self._recorder = RecorderProcess(ctx, self.spec.record_path)
+            self._recorder = RecorderProcess(ctx)
         self._process = ctx.Process(target=_loop_main, name="orbit-teleop-loop",
                                     args=(self.spec, self._commands, self._replies, self._channel.name, self._stop,
                                           self._recorder.queue if self._recorder else None),
@@ -353,6 +400,17 @@ class LoopProcess:
         with self._lock:
             out = list(self._unclaimed)
             self._unclaimed.clear()
+        return out
+
+    def finished_recordings(self) -> list[tuple[str, bool, str]]:
+        """Recordings the recorder has closed since the last call: (path, ok, message)."""
+        out = []
+        if self._recorder is not None:
+            while True:
+                try:
+                    out.append(self._recorder.finished.get_nowait())
+                except queue.Empty:
+                    break
         return out
 
     def latest(self) -> Snapshot | None:

@@ -64,6 +64,7 @@ class TeleopSession:
         self.sim = KinematicSimulation(self.robot)
         self.limits = limits or TargetLimits()
         self.operator = ""  # the client holding control ("" : nobody; local commands are always obeyed)
+        self.recording = ""  # the file being recorded (the loop's recorder sets it), shown in snapshots
         self._load(scenario, use_scenario_target)
 
     # --- setup -----------------------------------------------------------------------------------------------
@@ -414,6 +415,7 @@ class TeleopSession:
             gains={"lambda": self.settings.lambda_, "k_posture": self.settings.k_posture, "d_s": self.settings.d_s},
             message=self.message,
             operator=self.operator,
+            recording=self.recording,
             board=self.world.corners.copy(),
             capsules=self.capsule_view() if detail else None,
         )

@@ -71,6 +71,7 @@ class Snapshot:
     gains: dict[str, float]
     message: str
     operator: str  # the client holding control, "" if none
+    recording: str  # the file being recorded, "" if none
     board: np.ndarray
     capsules: CapsuleView | None = None
     timing: LoopTiming = field(default_factory=LoopTiming)

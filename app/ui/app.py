@@ -117,6 +117,8 @@ class TeleopApp:
         self.published: deque[tuple[float, bool]] = deque(maxlen=10000)  # (wall time, robot moved), per frame
         self.commands_received: deque[tuple[float, object]] = deque(maxlen=1000)
         self._gizmo_dragging = False
+        self._download_to: int | None = None
+        self.finished_recordings: list[str] = []
         self._shown_goal_rpy = None
         self._closed = threading.Event()
         self.server.on_client_connect(self._connect)
@@ -181,6 +183,7 @@ class TeleopApp:
                                                   snap.s_goal)
                     next_camera = now + 0.1
                 self._dispatch_replies()
+                self._deliver_recordings()
                 with self._panels_lock:
                     panels = list(self.panels.items())
                 if snap is not None and now >= next_status:
@@ -227,7 +230,28 @@ class TeleopApp:
 
     def send(self, command, client: viser.ClientHandle) -> None:
         self.commands_received.append((time.time(), command))
+        if isinstance(command, cmd.StopRecording):
+            self._download_to = client.client_id
         self.loop.send(command, sender=str(client.client_id))
+
+    def _deliver_recordings(self) -> None:
+        """A finished recording goes to the browser that stopped it, as a download."""
+        for path, ok, message in self.loop.finished_recordings():
+            self.finished_recordings.append(path)
+            with self._panels_lock:
+                panel = self.panels.get(self._download_to) if self._download_to is not None else None
+            if panel is None:
+                continue
+            if not ok:
+                panel.notify("Recording failed", f"{path}: {message}")
+                continue
+            try:
+                content = Path(path).read_bytes()
+            except OSError as e:
+                panel.notify("Recording", f"{path} was written but cannot be read back: {e.strerror or e}")
+                continue
+            panel.notify("Recording saved", f"{path} ({message}, {len(content) / 1e6:.1f} MB): downloading", False)
+            panel.client.send_file_download(Path(path).name, content, save_immediately=True)
 
     def _gizmo_moved(self, event) -> None:
         if event.client is None:

@@ -20,8 +20,9 @@ from app.server.snapshot import Snapshot
 
 EDIT_GRACE_S = 1.0  # a half-typed number ("-", "1e") may wait this long; a field being typed is not overwritten
 NUMBER_PREFIX = re.compile(r"^[+-]?(\d+\.?\d*|\.\d*)?([eE][+-]?\d*)?$")
-STATUS_FIELDS = ("Run state", "Orientation error (deg)", "Feature error", "Momentum |h|", "Min distance (mm)",
-                 "QP status", "Step time (ms)", "Real-time factor", "Loop period p99 (ms)", "Simulation time (s)")
+STATUS_FIELDS = ("Run state", "Recording", "Orientation error (deg)", "Feature error", "Momentum |h|",
+                 "Min distance (mm)", "QP status", "Step time (ms)", "Real-time factor", "Loop period p99 (ms)",
+                 "Simulation time (s)")
 PLOTS = (("feature_error", "Feature error |s - s_d|"), ("orientation_error_deg", "Orientation error (deg)"),
          ("momentum", "Momentum |h|"), ("min_distance_mm", "Min capsule distance (mm)"))
 
@@ -56,6 +57,10 @@ class ClientPanel:
             b = gui.add_button(label, color="red" if label == "Stop" else None)
             b.on_click(self._clicked(command))
             self.buttons[label] = b
+        self.record = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD)
+        self.stop_record = gui.add_button("Stop recording", color="red", visible=False)
+        self.record.on_click(self._clicked(cmd.StartRecording))
+        self.stop_record.on_click(self._clicked(cmd.StopRecording))
         self.mode = gui.add_dropdown("Mode", tuple(MODE_LABELS.values()), initial_value=MODE_LABELS["base_orientation"])
         self.mode.on_update(lambda e: self._user(e) and send(cmd.SetMode(_inverse(MODE_LABELS)[self.mode.value]),
                                                               client))
@@ -99,7 +104,7 @@ class ClientPanel:
                 self.plots[key] = gui.add_uplot(
                     (np.zeros(1), np.zeros(1)), (uplot.Series(label="t (s)"), uplot.Series(label=title, stroke="red")),
                     title=title, scales={"x": uplot.Scale(time=False), "y": uplot.Scale(auto=True)}, aspect=2.0)
-        self.inputs = [*self.buttons.values(), self.mode, self.controller, *self.rpy,
+        self.inputs = [*self.buttons.values(), self.record, self.stop_record, self.mode, self.controller, *self.rpy,
                        *[h for pair in self.points for h in pair], *self.gains.values(), self.speed, self.preset,
                        self.load, self.show_capsules]  # the scene is shared: only the operator hides the capsules
         self._read_only: bool | None = None
@@ -189,6 +194,8 @@ class ClientPanel:
         self.control_state.content = ("**You are in control.**" if operator == my_id else
                                       "**Read-only**: another browser holds control." if operator else
                                       "**Nobody holds control**: press *Take control* to drive the robot.")
+        self.record.visible = not snap.recording
+        self.stop_record.visible = bool(snap.recording)
         self.mode.value = MODE_LABELS[snap.mode]
         self.controller.value = CONTROLLER_LABELS[snap.controller]
         goal_deg = np.degrees(snap.goal_rpy)
@@ -219,6 +226,7 @@ class ClientPanel:
         qp += f"; binding: {active}" if active else ""
         values = {
             "Run state": snap.run_state + (f" ({snap.scenario})" if snap.scenario != "interactive" else ""),
+            "Recording": snap.recording or "off",
             "Orientation error (deg)": f"{np.degrees(snap.orientation_error):.3f}",
             "Feature error": f"{snap.feature_error:.2e}",
             "Momentum |h|": f"{snap.momentum_norm:.1e}",
