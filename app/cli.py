@@ -165,6 +165,26 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from app.record.export import export
+    from app.record.mcap_file import RecordingError, read_recording
+
+    try:
+        rec = read_recording(args.file)
+    except RecordingError as e:
+        raise ConfigError("FILE", str(e)) from None
+    if not rec.complete:
+        print(f"orbit-teleop: warning: {args.file}: {rec.problem}; exporting what is readable", file=sys.stderr)
+    if not rec.steps:
+        raise ConfigError("FILE", f"{args.file} holds no control steps to export")
+    try:
+        written = export(rec, Path(args.out))
+    except OSError as e:
+        raise ConfigError("--out", f"cannot write {args.out}: {e.strerror or e}") from None
+    print(f"{args.file}: {len(rec.steps)} steps -> {len(written)} files in {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="orbit-teleop", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -207,6 +227,11 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--verify", action="store_true",
                         help="re-run the controller from the recorded commands and compare trajectories")
     replay.set_defaults(func=_cmd_replay)
+
+    export = sub.add_parser("export", help="CSV time series and PNG/SVG plots of a recording")
+    export.add_argument("file", metavar="FILE")
+    export.add_argument("--out", required=True, help="output directory")
+    export.set_defaults(func=_cmd_export)
 
     rec = sub.add_parser("recover", help="rewrite a recording cut short (killed writer) with its index")
     rec.add_argument("file", metavar="FILE")

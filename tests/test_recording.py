@@ -185,3 +185,25 @@ def test_a_recording_started_mid_session_replays_from_its_prelude(tmp_path):
     assert rec.commands[0]["name"] == "StartRecording"
     result = verify(rec)
     assert result.identical, result.describe()
+
+
+def test_export_writes_the_series_and_the_plots(recorded, tmp_path, capsys):
+    import csv
+
+    from PIL import Image
+
+    out = tmp_path / "export"
+    assert main(["export", str(recorded), "--out", str(out)]) == 0
+    with open(out / "time_series.csv") as f:
+        rows = list(csv.reader(f))
+    assert len(rows) == 3001 and rows[0][:3] == ["t", "orientation_error_deg", "feature_error"]
+    assert float(rows[-1][0]) == pytest.approx(30.0) and float(rows[1][1]) > 80.0 > float(rows[-1][1])
+    assert len(rows[1]) == len(rows[0]) == 10 + 7 + 29
+    for name in ("feature_error", "orientation_error", "momentum", "min_distance", "joint_positions"):
+        with Image.open(out / f"{name}.png") as im:
+            assert im.size[0] > 500
+        assert (out / f"{name}.svg").read_text().lstrip().startswith("<?xml")
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not a recording")
+    assert main(["export", str(junk), "--out", str(out)]) == 2
+    assert "not an MCAP" in capsys.readouterr().err

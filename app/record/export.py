@@ -1,0 +1,125 @@
+"""`orbit-teleop export`: what people want to look at from a recording — CSV time series and PNG/SVG plots
+(the feature error norm as in the paper's Fig. 2b, the base orientation error, the momentum norm, the minimum
+capsule distance, the joint positions within their limits)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from app.record.mcap_file import Recording
+
+SERIES = ("t", "orientation_error_deg", "feature_error", "momentum_norm", "momentum_residual", "min_distance_mm",
+          "step_ms", "qp_status", "run_state", "mode")
+
+
+def time_series(rec: Recording) -> dict[str, np.ndarray]:
+    steps = rec.steps
+    out = {
+        "t": np.array([s.t for s in steps]),
+        "orientation_error_deg": np.degrees([s.orientation_error for s in steps]),
+        "feature_error": np.array([s.feature_error for s in steps]),
+        "momentum_norm": np.array([s.momentum_norm for s in steps]),
+        "momentum_residual": np.array([s.momentum_residual for s in steps]),
+        "min_distance_mm": 1e3 * np.array([s.min_distance for s in steps]),
+        "step_ms": np.array([s.step_ms for s in steps]),
+        "qp_status": np.array([s.qp_status for s in steps]),
+        "run_state": np.array([s.run_state for s in steps]),
+        "mode": np.array([s.mode for s in steps]),
+        "q": np.array([np.asarray(s.q, dtype=float) for s in steps]),
+    }
+    return out
+
+
+def write_csv(rec: Recording, path: Path, joint_names: list[str]) -> None:
+    ts = time_series(rec)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow([*SERIES, "base_x", "base_y", "base_z", "base_qx", "base_qy", "base_qz", "base_qw",
+                    *[f"q_{n}" for n in joint_names]])
+        for k in range(len(ts["t"])):
+            w.writerow([repr(float(ts[c][k])) if ts[c].dtype.kind == "f" else ts[c][k] for c in SERIES]
+                       + [repr(float(x)) for x in ts["q"][k]])
+
+
+def write_plots(rec: Recording, out: Path, robot, d_s: float) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ts = time_series(rec)
+    t = ts["t"]
+    written = []
+
+    def save(fig, name: str) -> None:
+        fig.tight_layout()
+        for ext in ("png", "svg"):
+            p = out / f"{name}.{ext}"
+            fig.savefig(p, dpi=130)
+            written.append(p)
+        plt.close(fig)
+
+    vs = ts["mode"] == "visual_servoing"
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.plot(t, np.where(vs, ts["feature_error"], np.nan), color="tab:red")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(r"$\|s - s_d\|$")
+    ax.set_title("Feature error norm (cf. Fig. 2b)")
+    ax.grid(alpha=0.3)
+    save(fig, "feature_error")
+
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.plot(t, np.where(~vs, ts["orientation_error_deg"], np.nan), color="tab:blue")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("deg")
+    ax.set_title("Base orientation error")
+    ax.grid(alpha=0.3)
+    save(fig, "orientation_error")
+
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.semilogy(t, np.maximum(ts["momentum_norm"], 1e-18), label="|h| of the integrated step")
+    ax.semilogy(t, np.maximum(ts["momentum_residual"], 1e-18), label="|A(q) v| of the command", alpha=0.7)
+    ax.set_xlabel("time (s)")
+    ax.set_title("Centroidal momentum")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    save(fig, "momentum")
+
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.plot(t, ts["min_distance_mm"], color="tab:green", label="min capsule distance")
+    ax.axhline(1e3 * d_s, color="tab:red", ls="--", label=f"d_s = {1e3 * d_s:g} mm")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("mm")
+    ax.set_title("Minimum capsule distance")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    save(fig, "min_distance")
+
+    lim = robot.limits
+    q = ts["q"][:, 7:]
+    lo, hi = robot.model.lowerPositionLimit[7:], robot.model.upperPositionLimit[7:]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(t, (q - lo) / (hi - lo), lw=0.8)
+    margin = (lim.q_lower - lo) / (hi - lo)
+    ax.axhline(float(np.min(margin)), color="k", ls=":", lw=0.8)
+    ax.axhline(float(1 - np.min(margin)), color="k", ls=":", lw=0.8)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("position in range (0 = lower, 1 = upper)")
+    ax.set_title(f"Joint positions within their limits ({q.shape[1]} joints; dotted: the margin)")
+    ax.grid(alpha=0.3)
+    save(fig, "joint_positions")
+    return written
+
+
+def export(rec: Recording, out: Path) -> list[Path]:
+    from app.model.robot_model import RobotModel
+
+    out.mkdir(parents=True, exist_ok=True)
+    robot = RobotModel.load(rec.metadata["robot"])
+    write_csv(rec, out / "time_series.csv", robot.joint_names)
+    d_s = float(rec.metadata.get("settings", {}).get("d_s", 0.03))
+    return [out / "time_series.csv", *write_plots(rec, out, robot, d_s)]
