@@ -128,19 +128,39 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from app.record.mcap_file import RecordingError, read_recording
     from app.record.verify import verify
 
-    if not args.verify:
-        raise ConfigError("replay", "replaying in the browser is not available yet; `--verify` re-runs the "
-                                    "controller from the recording and compares")
     try:
         rec = read_recording(args.file)
     except RecordingError as e:
         raise ConfigError("FILE", str(e)) from None
     if not rec.complete:
-        print(f"orbit-teleop: warning: {args.file}: {rec.problem}; verifying what is readable", file=sys.stderr)
+        print(f"orbit-teleop: warning: {args.file}: {rec.problem}; using what is readable", file=sys.stderr)
+    if not args.verify:
+        return _replay_in_browser(rec, args)
     result = verify(rec)
     print(f"{args.file}: {rec.metadata.get('kind')} on {rec.metadata.get('robot')}, {len(rec.steps)} steps, "
           f"{len(rec.commands)} commands: {result.describe()}")
     return 0 if result.identical else 1
+
+
+def _replay_in_browser(rec, args: argparse.Namespace) -> int:
+    from app.ui.replay import ReplayApp
+
+    if not rec.steps:
+        raise ConfigError("FILE", f"{args.file} holds no control steps to replay")
+    if args.host not in LOOPBACK:
+        print(f"orbit-teleop: warning: serving the replay on {args.host}", file=sys.stderr)
+    try:
+        app = ReplayApp(rec, host=args.host, port=args.port)
+    except OSError as e:
+        raise ConfigError("--port", f"cannot listen on {args.host}:{args.port}: {e.strerror or e}") from None
+    print(f"orbit-teleop: replaying {args.file}: open {app.url} (Ctrl-C quits)", flush=True)
+    try:
+        app.wait_closed()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.close()
+    return 0
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:
@@ -222,8 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
                             "writes to ./sessions)")
     serve.set_defaults(func=_cmd_serve)
 
-    replay = sub.add_parser("replay", help="check a recording: --verify re-runs it and compares")
+    replay = sub.add_parser("replay", help="play a recording in the browser, or --verify it by re-running it")
     replay.add_argument("file", metavar="FILE")
+    replay.add_argument("--host", default="127.0.0.1")
+    replay.add_argument("--port", type=int, default=8080)
     replay.add_argument("--verify", action="store_true",
                         help="re-run the controller from the recorded commands and compare trajectories")
     replay.set_defaults(func=_cmd_replay)

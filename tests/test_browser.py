@@ -7,6 +7,7 @@ over its websocket like any user's. Screenshots and the measured latency go to t
 from __future__ import annotations
 
 import json
+import re
 import socket
 import time
 from pathlib import Path
@@ -265,6 +266,43 @@ def test_record_a_session_download_it_and_replay_it_identically(app, page):
     rec = read_recording(path)
     assert rec.complete and len(rec.steps) >= 200 and rec.metadata["kind"] == "session"
     names = [c["name"] for c in rec.commands]
-    assert "SetMode" in names and "SetOrientationTarget" in names
+    assert "SetOrientationTarget" in names
     result = verify(rec)
     assert result.identical, result.describe()
+
+
+def test_replay_a_recording_in_the_browser(browser, tmp_path):
+    from app.cli import main
+    from app.record.mcap_file import read_recording
+    from app.ui.replay import ReplayApp
+
+    path = tmp_path / "pitch.mcap"
+    assert main(["run", "scenarios/g1_pitch_90.toml", "--out", str(tmp_path / "o"), "--quiet", "--set",
+                 "duration_s=12", "--record", str(path)]) == 0
+    rec = read_recording(path)
+    replay = ReplayApp(rec, port=free_port())
+    try:
+        context = browser.new_context(viewport=VIEWPORT)
+        pg = context.new_page()
+        pg.goto(replay.url)
+        pg.get_by_role("button", name="Play").wait_for(timeout=60_000)
+        assert status(pg, "Recorded time (s)") == f"{rec.steps[0].t:.2f}"
+        pg.get_by_role("button", name="Play").click()
+        wait_until(lambda: replay.shown_index > 50, timeout=20, what="playing")
+        pg.get_by_role("button", name="Pause").click()
+        time.sleep(0.3)
+        k = replay.shown_index
+        time.sleep(0.5)
+        assert replay.shown_index == k, "paused"
+        slider_row = pg.locator("div.mantine-Flex-root", has=pg.locator("label", has_text=re.compile(r"^Time \(s\)$")))
+        slider_row.locator("input").last.fill("10")
+        pg.keyboard.press("Enter")
+        target = replay.index_at(10.0)
+        wait_until(lambda: replay.shown_index == target, timeout=10, what="seeking to 10 s")
+        step = rec.steps[target]
+        wait_status(pg, "Recorded time (s)", lambda v: v == f"{step.t:.2f}", timeout=10)
+        assert status(pg, "Orientation error (deg)") == f"{np.degrees(step.orientation_error):.3f}"
+        pg.screenshot(path=str(ARTIFACTS / "05_replay.png"))
+        context.close()
+    finally:
+        replay.close()

@@ -368,15 +368,8 @@ class TeleopSession:
         )
 
     def capsule_view(self) -> CapsuleView:
-        """Capsule segments, per-pair distances and the closest points of the pairs near `d_activation`
-        (exact numpy geometry, for display only: off the control step's path)."""
-        caps, data = self._view_capsules, self._view_data
-        pin.forwardKinematics(self.robot.model, data, self.q)
-        a, b = caps.world_segments(data)
-        pd = caps.distances(a, b)
-        close = np.flatnonzero(pd.d < self.settings.d_activation)
-        return CapsuleView(a=a, b=b, radius=caps.radius.copy(), pairs=caps.pairs.copy(), d=pd.d,
-                           close=close, p_i=pd.p_i[close], p_j=pd.p_j[close])
+        return CapsuleView.at(self._view_capsules, self.robot.model, self._view_data, self.q,
+                              self.settings.d_activation)
 
     def snapshot(self, detail: bool = True) -> Snapshot:
         res = self.last

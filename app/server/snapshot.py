@@ -19,6 +19,18 @@ class CapsuleView:
     p_i: np.ndarray  # their closest points
     p_j: np.ndarray
 
+    @classmethod
+    def at(cls, capsules, model, data, q: np.ndarray, d_activation: float) -> CapsuleView:
+        """The capsules at `q` (exact numpy geometry, for display only: off the control step's path)."""
+        import pinocchio as pin
+
+        pin.forwardKinematics(model, data, q)
+        a, b = capsules.world_segments(data)
+        pd = capsules.distances(a, b)
+        close = np.flatnonzero(pd.d < d_activation)
+        return cls(a=a, b=b, radius=capsules.radius.copy(), pairs=capsules.pairs.copy(), d=pd.d, close=close,
+                   p_i=pd.p_i[close], p_j=pd.p_j[close])
+
     def capsule_min_distance(self) -> np.ndarray:
         """Per capsule, the smallest distance over the pairs it is in (inf when in none)."""
         out = np.full(len(self.radius), np.inf)

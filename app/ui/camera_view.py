@@ -75,7 +75,8 @@ class CameraLayer:
 
     def __init__(self, server: viser.ViserServer, camera: CameraConfig, panel_position: np.ndarray,
                  panel_rotation: np.ndarray, on_goal: Callable[[int, np.ndarray, str], None],
-                 margin_px: float = 10.0, panel_width_m: float = 0.8):
+                 margin_px: float = 10.0, panel_width_m: float = 0.8,
+                 title: str = "head camera: drag the red targets"):
         self.server = server
         self.camera = camera
         self.margin_px = margin_px
@@ -90,7 +91,7 @@ class CameraLayer:
         self.panel_t = panel_position
         self.panel = server.scene.add_image("/feature_panel", image, self.width_m, self.height_m, format="jpeg",
                                             position=panel_position, wxyz=wxyz_from_rotation(panel_rotation))
-        server.scene.add_label("/feature_panel/title", "head camera: drag the red targets",
+        server.scene.add_label("/feature_panel/title", title,
                                position=(-0.5 * self.width_m, -0.5 * self.height_m - 0.04, 0.0))
         self.markers: list[viser.IcosphereHandle] = []
         self._drag: dict | None = None
