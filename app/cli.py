@@ -199,8 +199,15 @@ def _cmd_export(args: argparse.Namespace) -> int:
         raise ConfigError("FILE", f"{args.file} holds no control steps to export")
     try:
         written = export(rec, Path(args.out))
+        if args.html:
+            from app.ui.html_export import write_html_replay
+
+            written += write_html_replay(rec, Path(args.out) / "replay", rate_hz=args.html_rate,
+                                         start_s=args.html_from, end_s=args.html_to)
     except OSError as e:
         raise ConfigError("--out", f"cannot write {args.out}: {e.strerror or e}") from None
+    except ValueError as e:
+        raise ConfigError("--html-rate", str(e)) from None
     print(f"{args.file}: {len(rec.steps)} steps -> {len(written)} files in {args.out}")
     return 0
 
@@ -253,6 +260,10 @@ def build_parser() -> argparse.ArgumentParser:
     export = sub.add_parser("export", help="CSV time series and PNG/SVG plots of a recording")
     export.add_argument("file", metavar="FILE")
     export.add_argument("--out", required=True, help="output directory")
+    export.add_argument("--html", action="store_true", help="also a 3D replay for the browser (OUT/replay)")
+    export.add_argument("--html-rate", type=float, default=15.0, help="frames per second of the 3D replay")
+    export.add_argument("--html-from", type=float, default=0.0, help="start of the 3D replay (s)")
+    export.add_argument("--html-to", type=float, default=None, help="end of the 3D replay (s; default: the end)")
     export.set_defaults(func=_cmd_export)
 
     rec = sub.add_parser("recover", help="rewrite a recording cut short (killed writer) with its index")

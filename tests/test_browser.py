@@ -306,3 +306,44 @@ def test_replay_a_recording_in_the_browser(browser, tmp_path):
         context.close()
     finally:
         replay.close()
+
+
+def test_the_exported_html_replay_plays_offline(browser, tmp_path):
+    import functools
+    import http.server
+    import socketserver
+    import threading
+
+    from app.cli import main
+
+    path = tmp_path / "yaw.mcap"
+    assert main(["run", "scenarios/g1_yaw_90.toml", "--out", str(tmp_path / "o"), "--quiet", "--set",
+                 "duration_s=3", "--record", str(path)]) == 0
+    out = tmp_path / "export"
+    assert main(["export", str(path), "--out", str(out), "--html", "--html-rate", "10"]) == 0
+    replay = out / "replay"
+    assert (replay / "recording.viser").stat().st_size > 10_000 and (replay / "index.html").exists()
+    requested: list[str] = []
+
+    class Handler(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *args):
+            requested.append(self.path)
+
+    httpd = socketserver.TCPServer(("127.0.0.1", 0), functools.partial(Handler, directory=str(replay)))
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    try:
+        context = browser.new_context(viewport=VIEWPORT)
+        pg = context.new_page()
+        errors: list[str] = []
+        external: list[str] = []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.on("request", lambda r: external.append(r.url) if "127.0.0.1" not in r.url else None)
+        pg.goto(f"http://127.0.0.1:{httpd.server_address[1]}/?playbackPath=recording.viser")
+        wait_until(lambda: any("recording.viser" in p for p in requested), timeout=20, what="the player's fetch")
+        pg.locator("canvas").first.wait_for(timeout=30_000)
+        time.sleep(2.0)
+        assert errors == [] and external == [], (errors, external)
+        pg.screenshot(path=str(ARTIFACTS / "06_html_replay.png"))
+        context.close()
+    finally:
+        httpd.shutdown()

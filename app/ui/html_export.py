@@ -1,0 +1,81 @@
+"""The 3D part of `orbit-teleop export --html`: the recorded motion as a viser scene recording (`.viser`) with
+viser's offline player beside it (`index.html`, copied from the installed viser so the two always match).
+
+The scene grows by ~0.5 MB per second at 30 Hz, so frames are taken at `rate_hz` over [`start_s`, `end_s`].
+Browsers do not let a page read a file next to it from `file://`, so the player is opened through any local
+static server: `python -m http.server -d DIR`, then `http://localhost:8000/?playbackPath=recording.viser`.
+"""
+
+from __future__ import annotations
+
+import shutil
+import socket
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import viser
+
+from app.model.capsules import CapsuleSet
+from app.model.frames import wxyz_from_rotation
+from app.model.robot_model import RobotModel
+from app.record.mcap_file import Recording
+from app.server.snapshot import CapsuleView
+from app.ui.capsule_view import CapsuleLayer
+from app.ui.robot_view import RobotView
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def write_html_replay(rec: Recording, out: Path, rate_hz: float = 15.0, start_s: float = 0.0,
+                      end_s: float | None = None) -> list[Path]:
+    t = np.array([s.t for s in rec.steps])
+    end_s = float(t[-1]) if end_s is None else min(end_s, float(t[-1]))
+    if not 0 < rate_hz <= 100 or start_s >= end_s:
+        raise ValueError(f"need 0 < rate <= 100 Hz and start < end (got {rate_hz}, {start_s}, {end_s})")
+    robot = RobotModel.load(rec.metadata["robot"])
+    caps = CapsuleSet(robot.model, robot.config.capsules, robot.config.pairs)
+    data = robot.model.createData()
+    settings = rec.metadata.get("settings", {})
+    d_s, d_act = float(settings.get("d_s", 0.03)), float(settings.get("d_activation", 0.15))
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        server.scene.set_up_direction("+z")
+        server.scene.add_grid("/grid", width=6.0, height=6.0, position=(0.0, 0.0, -1.2))
+        view = RobotView(server, robot)
+        q0 = np.asarray(rec.steps[0].q)
+        capsules = CapsuleLayer(server, CapsuleView.at(caps, robot.model, data, q0, d_act))
+        goal = server.scene.add_frame("/goal", axes_length=0.35, axes_radius=0.008, origin_radius=0.02)
+        serializer = server.get_scene_serializer()
+        times = np.arange(start_s, end_s + 1e-9, 1.0 / rate_hz)
+        for k, tk in enumerate(times):
+            i = int(np.clip(np.searchsorted(t, tk, side="right") - 1, 0, len(t) - 1))
+            step = rec.steps[i]
+            q = np.asarray(step.q)
+            view.update(q)
+            capsules.update(CapsuleView.at(caps, robot.model, data, q, d_act), d_s, d_act)
+            goal.position = q[:3]
+            if step.goal_rpy is not None:
+                goal.wxyz = wxyz_from_rotation(pin.rpy.rpyToMatrix(*step.goal_rpy))
+            if k + 1 < len(times):
+                serializer.insert_sleep(1.0 / rate_hz)
+        out.mkdir(parents=True, exist_ok=True)
+        recording = out / "recording.viser"
+        recording.write_bytes(serializer.serialize())
+    finally:
+        server.stop()
+    player = out / "index.html"
+    with resources.as_file(resources.files("viser") / "client" / "build" / "index.html") as src:
+        shutil.copyfile(src, player)
+    readme = out / "README.txt"
+    what = f"{rec.metadata.get('kind')} on {rec.metadata.get('robot')}"
+    readme.write_text(f"3D replay of {what}, {start_s:g}-{end_s:g} s at {rate_hz:g} Hz.\n"
+                      "Open it offline with a local static server:\n"
+                      f"  python -m http.server -d {out} 8000\n"
+                      "  then http://localhost:8000/?playbackPath=recording.viser\n")
+    return [recording, player, readme]
