@@ -85,6 +85,28 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
+def _check_port_free(host: str, port: int) -> None:
+    """viser would silently move to the next free port: a bookmarked address must not reach another server."""
+    import socket
+
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+        try:
+            s.bind((host, port))
+        except OSError as e:
+            raise ConfigError("--port", f"cannot listen on {host}:{port}: {e.strerror or e}") from None
+
+
+def _stop_on_sigterm() -> None:
+    """`kill`, systemd and docker stop send SIGTERM: shut down as on Ctrl-C, so the loop and recorder stop and the
+    recording is closed."""
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
 def _cmd_serve(args: argparse.Namespace) -> int:
     from app.server.loop import LoopSpec, check_speed
     from app.ui.app import TeleopApp
@@ -108,6 +130,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if args.host not in LOOPBACK:
         print(f"orbit-teleop: warning: serving on {args.host}: anyone who can reach this address on the network "
               "can drive the robot", file=sys.stderr)
+    _check_port_free(args.host, args.port)
+    _stop_on_sigterm()
     print(f"orbit-teleop: starting {args.robot} ...", file=sys.stderr, flush=True)
     try:
         app = TeleopApp(spec, host=args.host, port=args.port)
@@ -149,6 +173,8 @@ def _replay_in_browser(rec, args: argparse.Namespace) -> int:
         raise ConfigError("FILE", f"{args.file} holds no control steps to replay")
     if args.host not in LOOPBACK:
         print(f"orbit-teleop: warning: serving the replay on {args.host}", file=sys.stderr)
+    _check_port_free(args.host, args.port)
+    _stop_on_sigterm()
     try:
         app = ReplayApp(rec, host=args.host, port=args.port)
     except OSError as e:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -107,6 +108,8 @@ def test_visual_servoing_mode_and_live_gains(fresh, g1):
     s = fresh.wait_for(lambda s: s.feature_error < 1e-3, timeout=60)
     assert s.min_distance >= s.gains["d_s"] - 1e-3
     fresh.request(cmd.Pause())
+    nan = fresh.request(cmd.SetFeatureTarget(np.full((4, 2), np.nan)))
+    assert not nan.ok and "finite" in nan.message
     bad = fresh.request(cmd.SetGains(lambda_=-1.0, k_posture=2.0))
     assert not bad.ok and "lambda" in bad.message
     assert fresh.latest().gains == {"lambda": 2.0, "k_posture": 1.0, "d_s": 0.03}, "a refused set changes nothing"
@@ -148,13 +151,33 @@ def test_one_operator_and_dropping_it_stops_the_robot(fresh):
     fresh.request(cmd.ReleaseControl(), sender="b")
 
 
+def test_releasing_control_stops_the_robot(fresh):
+    assert fresh.request(cmd.TakeControl(), sender="a").ok
+    fresh.request(cmd.SetOrientationTarget((0.0, 0.0, 90 * DEG)), sender="a")
+    fresh.request(cmd.Start(), sender="a")
+    fresh.wait_for(lambda s: np.max(np.abs(s.v[6:])) > 0.05, timeout=30)
+    assert "stopping" in fresh.request(cmd.ReleaseControl(), sender="a").message
+    s = fresh.wait_for(lambda s: s.run_state == "paused", timeout=30)
+    assert s.operator == "" and np.all(s.v == 0.0)
+
+
+def test_gains_are_checked_whichever_controller_runs(fresh):
+    assert fresh.request(cmd.SetController("placo")).ok
+    for gains, word in ((cmd.SetGains(k_posture=-3.0), "k_posture"), (cmd.SetGains(d_s=5.0), "d_s"),
+                        (cmd.SetGains(lambda_=-1.0), "lambda")):
+        reply = fresh.request(gains)
+        assert not reply.ok and word in reply.message, reply.message
+    assert fresh.request(cmd.SetController("hierarchy")).ok
+    assert fresh.latest().gains == {"lambda": 1.0, "k_posture": 1.0, "d_s": 0.03}
+
+
 def test_bad_commands_are_refused_and_the_loop_goes_on(fresh, tmp_path):
     fresh.request(cmd.SetOrientationTarget((0.0, 0.0, 10 * DEG)))
     for bad, word in [
         (cmd.SetOrientationTarget((float("nan"), 0.0, 0.0)), "finite"),
         (cmd.SetOrientationTarget((0.0, float("inf"), 0.0)), "finite"),
         (cmd.SetOrientationTarget(("x", 0.0, 0.0)), "numbers"),
-        (cmd.SetFeatureTarget(np.full((4, 2), np.nan)), "finite"),
+        (cmd.SetFeatureTarget(np.zeros((4, 2))), "switch Mode to visual servoing"),
         (cmd.SetMode("sideways"), "unknown mode"),
         (cmd.SetGains(d_s=1.0), "d_s"),
         (cmd.SetSpeed(0.0), "speed"),
@@ -212,3 +235,81 @@ def test_serve_refuses_bad_arguments_by_name():
         out = subprocess.run([sys.executable, "-m", "app.cli", "serve", *args], capture_output=True, text=True,
                              timeout=120)
         assert out.returncode == 2 and word in out.stderr, (args, out.stderr[-500:])
+
+
+def test_a_scenario_with_another_dt_sets_the_loop_rate():
+    with LoopProcess(LoopSpec(robot="g1", overrides=("dt=0.002",))) as lp:
+        assert lp.latest().timing.rate_hz == pytest.approx(500.0)
+        assert lp.request(cmd.LoadScenario("scenarios/g1_yaw_90.toml")).ok
+        assert lp.request(cmd.Start()).ok
+        time.sleep(1.5)
+        s = lp.latest()
+        assert s.dt == 0.01 and s.timing.rate_hz == pytest.approx(100.0)
+        assert s.timing.real_time_factor == pytest.approx(1.0, rel=0.1)
+
+
+def test_serve_refuses_a_port_in_use():
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        out = subprocess.run([sys.executable, "-m", "app.cli", "serve", "--port", str(port)], capture_output=True,
+                             text=True, timeout=120)
+    assert out.returncode == 2 and "--port" in out.stderr and str(port) in out.stderr, out.stderr[-500:]
+
+
+def _children(pid: int) -> list[int]:
+    from pathlib import Path
+
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _state(pid: int) -> str:
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "Z"
+
+
+def test_sigterm_stops_serve_and_its_processes(tmp_path):
+    import signal
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--record-dir",
+                             str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if "open http" in line or proc.poll() is not None:
+            break
+    children = [c for c in _children(proc.pid)]
+    assert len(children) >= 2, "the loop and the recorder run in their own processes"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(30) == 0
+    deadline = time.monotonic() + 10
+    alive = children
+    while alive and time.monotonic() < deadline:
+        alive = [pid for pid in children if os.path.exists(f"/proc/{pid}") and "Z" not in _state(pid)]
+        time.sleep(0.1)
+    assert alive == [], [open(f"/proc/{pid}/cmdline").read().replace("\0", " ")[:200] for pid in alive]
+    from app.record.mcap_file import read_recording
+
+    (recording,) = tmp_path.glob("session-*.mcap")
+    assert read_recording(recording).complete, "the recording was closed on SIGTERM"

@@ -17,6 +17,9 @@ STOP = "stop"
 
 
 def _recorder_main(items, finished) -> None:
+    import os
+
+    parent = os.getppid()
     writer = None
     try:
         while True:
@@ -25,6 +28,8 @@ def _recorder_main(items, finished) -> None:
             except queue.Empty:
                 if writer is not None:
                     writer.maybe_flush()
+                if os.getppid() != parent:  # the app is gone: close the file properly and stop
+                    break
                 continue
             if item == STOP:
                 break

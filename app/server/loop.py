@@ -170,8 +170,11 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
     publish(True)
     replies.put(cmd.Reply(STARTUP_ID, True, f"{session.robot.config.name} ready"))
     was_stepping = False
+    parent = os.getppid()
     try:
         while not stop.is_set():
+            if os.getppid() != parent:  # the app died without stopping us (SIGKILL): never run unattended
+                break
             timeout = max(0.0, pacer.due - time.perf_counter()) if session.wants_step() else 0.05
             try:
                 env = commands.get(timeout=timeout) if timeout > 0 else commands.get_nowait()
@@ -287,6 +290,8 @@ def _apply(session, pacer: _Pacer, env: cmd.Envelope, recorder: _LoopRecorder | 
         else:
             message = session.apply(c, env.sender)
             if isinstance(c, (cmd.Reset, cmd.LoadScenario)):
+                pacer.dt = session.settings.dt  # a scenario may bring its own control period
+                pacer.restart()
                 pacer.reset_stats()
     except ConfigError as e:
         return cmd.Reply(env.id, False, str(e), env.sender)
@@ -331,7 +336,8 @@ class LoopProcess:
         reply = self._wait_reply(STARTUP_ID, timeout)
         if not reply.ok:
             self.close()
-            raise ConfigError("startup", reply.message)
+            key, _, reason = reply.message.partition(": ")
+            raise ConfigError(key, reason) if reason else ConfigError("", reply.message)
         return self
 
     def __enter__(self) -> LoopProcess:

@@ -142,9 +142,10 @@ class TeleopSession:
             self.operator = sender
             return "in control"
         if isinstance(command, cmd.ReleaseControl):
-            if sender == self.operator:
-                self.operator = ""
-            return "control released"
+            if not sender or sender != self.operator:
+                return "not in control"
+            self.operator = ""
+            return "control released: " + self._on_Stop(cmd.Stop())  # nobody drives: it comes to rest
         if isinstance(command, cmd.ClientGone):
             if not sender or sender != self.operator:
                 return "watcher left"
@@ -169,6 +170,7 @@ class TeleopSession:
         if self.run_state == "stopping":
             return "stopping: the robot is coming to rest first"
         self.run_state = "paused"
+        self._pending_steps = 0
         return "paused"
 
     def _on_Stop(self, c: cmd.Stop) -> str:
@@ -231,6 +233,8 @@ class TeleopSession:
         return "orientation goal set"
 
     def _on_SetFeatureTarget(self, c: cmd.SetFeatureTarget) -> str:
+        if self.mode != "visual_servoing":
+            raise ConfigError("desired features", "switch Mode to visual servoing first")
         s_d = cmd.as_finite("desired features", c.s_d, self.s_goal.shape)
         check_features_in_image(s_d, self.robot.camera, 0.0, "desired features")
         self.s_goal = s_d.copy()
@@ -242,9 +246,12 @@ class TeleopSession:
         values = {k: v for k, v in (("lambda_", c.lambda_), ("k_posture", c.k_posture), ("d_s", c.d_s))
                   if v is not None}
         names = {"lambda_": "lambda", "k_posture": "k_posture", "d_s": "d_s"}
-        for key, value in values.items():
+        limits = {"lambda_": dict(positive=True, maximum=100.0), "k_posture": dict(minimum=0.0, maximum=100.0),
+                  "d_s": dict(minimum=0.0, maximum=self.settings.d_activation - 1e-3)}
+        for key, value in values.items():  # every controller gets the same checks, all before any is applied
             cmd.as_finite(names[key], value, ())
-        self.controller.set_gains(**values)  # validates every value before applying any
+            values[key] = check_float(names[key], value, **limits[key])
+        self.controller.set_gains(**values)
         self.settings = dataclasses.replace(self.settings, **values)
         return "gains " + ", ".join(f"{names[k]}={v:g}" for k, v in values.items())
 

@@ -189,7 +189,7 @@ class TeleopApp:
                 if snap is not None and now >= next_status:
                     for cid, panel in panels:
                         panel.expire_edits()
-                        panel.sync(snap, str(cid))
+                        panel.sync(snap, str(cid), self.capsules.visible)
                         panel.show_status(snap)
                     next_status = now + status_dt
                 if now >= next_plot:
@@ -253,8 +253,28 @@ class TeleopApp:
             panel.notify("Recording saved", f"{path} ({message}, {len(content) / 1e6:.1f} MB): downloading", False)
             panel.client.send_file_download(Path(path).name, content, save_immediately=True)
 
+    def _may_drive(self, client_id: int, phase: str, what: str) -> bool:
+        """Scene handles are shared by every browser: a watcher's drag is refused here (once per drag), before
+        it becomes a stream of commands."""
+        snap = self.loop.latest()
+        mine = snap is not None and snap.operator == str(client_id)
+        if not mine and phase == "start":
+            self._notify(client_id, "Read-only", "take control to move the " + what if not snap.operator
+                         else "another browser holds control")
+        return mine
+
+    def _notify(self, client_id: int, title: str, body: str) -> None:
+        with self._panels_lock:
+            panel = self.panels.get(client_id)
+        if panel is not None:
+            panel.notify(title, body)
+
     def _gizmo_moved(self, event) -> None:
         if event.client is None:
+            return
+        if not self._may_drive(event.client_id, event.phase, "target orientation"):
+            if event.phase == "end":
+                self._shown_goal_rpy = None  # the gizmo snaps back to the loop's goal
             return
         self._gizmo_dragging = event.phase != "end"
         R = rotation_from_wxyz(self.gizmo.wxyz)
@@ -262,12 +282,20 @@ class TeleopApp:
         if event.phase == "end":
             self._shown_goal_rpy = None  # snap the gizmo to the loop's goal (it may have been refused)
 
-    def _markers_moved(self, client_id: int, goal_px: np.ndarray, phase: str) -> None:
+    def _markers_moved(self, client_id: int, goal_px: np.ndarray, phase: str) -> bool:
+        """Returns whether the drag is accepted (the camera layer then keeps following it)."""
         client = self.server.get_clients().get(client_id)
-        if client is None:
-            return
+        if client is None or not self._may_drive(client_id, phase, "desired image points"):
+            return False
+        snap = self.loop.latest()
+        if snap.mode != "visual_servoing":
+            if phase == "start":
+                self._notify(client_id, "Not in visual servoing", "switch Mode to Visual servoing to move the "
+                                                                  "desired image points")
+            return False
         self.camera_layer.show_goal(goal_px)
         self.send(cmd.SetFeatureTarget(self.camera.from_pixels(goal_px)), client)
+        return True
 
     # --- lifetime --------------------------------------------------------------------------------------------
     @property

@@ -74,13 +74,13 @@ class CameraLayer:
     """Frustum at the head camera and the draggable image panel."""
 
     def __init__(self, server: viser.ViserServer, camera: CameraConfig, panel_position: np.ndarray,
-                 panel_rotation: np.ndarray, on_goal: Callable[[int, np.ndarray, str], None],
+                 panel_rotation: np.ndarray, on_goal: Callable[[int, np.ndarray, str], bool],
                  margin_px: float = 10.0, panel_width_m: float = 0.8,
                  title: str = "head camera: drag the red targets"):
         self.server = server
         self.camera = camera
         self.margin_px = margin_px
-        self.on_goal = on_goal  # (client_id, desired points in pixels, drag phase)
+        self.on_goal = on_goal  # (client_id, desired points in pixels, drag phase) -> accepted
         self.width_m = panel_width_m
         self.height_m = panel_width_m * camera.height_px / camera.width_px
         image = render_view(camera, None, None, None)
@@ -94,7 +94,7 @@ class CameraLayer:
         server.scene.add_label("/feature_panel/title", title,
                                position=(-0.5 * self.width_m, -0.5 * self.height_m - 0.04, 0.0))
         self.markers: list[viser.IcosphereHandle] = []
-        self._drag: dict | None = None
+        self._drags: dict[int, dict] = {}  # per browser: each drag starts from the goal it grabbed
         self.goal_px: np.ndarray | None = None
 
     def set_markers(self, n: int) -> None:
@@ -121,19 +121,22 @@ class CameraLayer:
             if self.goal_px is None:
                 return
             uv = self._px_from_world(event.end_position)
-            if event.phase == "start" or self._drag is None:
-                self._drag = {"start": self.goal_px.copy(), "uv0": self._px_from_world(event.start_position)}
-            new = pattern_edit(self._drag["start"], k, self._drag["uv0"], uv, modifier)
+            drag = self._drags.get(event.client_id)
+            if event.phase == "start" or drag is None:
+                drag = {"start": self.goal_px.copy(), "uv0": self._px_from_world(event.start_position)}
+            new = pattern_edit(drag["start"], k, drag["uv0"], uv, modifier)
             new = clamp_to_image(new, self.camera, self.margin_px)
-            self.on_goal(event.client_id, new, event.phase)
-            if event.phase == "end":
-                self._drag = None
+            accepted = self.on_goal(event.client_id, new, event.phase)
+            if event.phase == "end" or not accepted:
+                self._drags.pop(event.client_id, None)
+            else:
+                self._drags[event.client_id] = drag
 
         return callback
 
     @property
     def dragging(self) -> bool:
-        return self._drag is not None
+        return bool(self._drags)
 
     def show_goal(self, goal_px: np.ndarray) -> None:
         self.goal_px = np.asarray(goal_px, dtype=float)

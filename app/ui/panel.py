@@ -180,7 +180,7 @@ class ClientPanel:
             self.send(cmd.SetSpeed(values[0]), self.client)
 
     # --- snapshot -> what this browser shows ------------------------------------------------------------------
-    def sync(self, snap: Snapshot, my_id: str) -> None:
+    def sync(self, snap: Snapshot, my_id: str, capsules_visible: bool = True) -> None:
         """Control state, inputs that changed elsewhere (or were refused), and the status fields."""
         operator = snap.operator
         read_only = operator != my_id
@@ -194,6 +194,7 @@ class ClientPanel:
         self.control_state.content = ("**You are in control.**" if operator == my_id else
                                       "**Read-only**: another browser holds control." if operator else
                                       "**Nobody holds control**: press *Take control* to drive the robot.")
+        self.show_capsules.value = capsules_visible
         self.record.visible = not snap.recording
         self.stop_record.visible = bool(snap.recording)
         self.mode.value = MODE_LABELS[snap.mode]
@@ -222,7 +223,7 @@ class ClientPanel:
 
     def show_status(self, snap: Snapshot) -> None:
         active = ", ".join(snap.active[:4]) + (" ..." if len(snap.active) > 4 else "")
-        qp = snap.qp_status + (f" (relaxed: {', '.join(snap.relaxed)})" if snap.relaxed else "")
+        qp = f"relaxed: {', '.join(snap.relaxed)}" if snap.relaxed else snap.qp_status
         qp += f"; binding: {active}" if active else ""
         values = {
             "Run state": snap.run_state + (f" ({snap.scenario})" if snap.scenario != "interactive" else ""),
