@@ -207,3 +207,21 @@ def test_export_writes_the_series_and_the_plots(recorded, tmp_path, capsys):
     junk.write_bytes(b"not a recording")
     assert main(["export", str(junk), "--out", str(out)]) == 2
     assert "not an MCAP" in capsys.readouterr().err
+
+
+def test_a_corrupted_file_reads_its_good_part_without_crashing(recorded, tmp_path):
+    full = read_recording(recorded)
+    path = tmp_path / "chunked.mcap"
+    w = SessionWriter(path, full.metadata, chunk_size=64 << 10)
+    for step in full.steps:
+        w.step(step)
+    w.close()
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 64] = os.urandom(64)
+    bad = tmp_path / "corrupted.mcap"
+    bad.write_bytes(bytes(data))
+    rec = read_recording(bad)
+    assert not rec.complete and rec.problem
+    assert 0 < len(rec.steps) < len(full.steps)
+    assert verify(rec).identical, "the steps before the damage replay identically"

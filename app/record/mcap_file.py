@@ -19,7 +19,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
@@ -174,7 +173,7 @@ def read_recording(path: str | Path) -> Recording:
                 metadata = json.loads(record.metadata.get("json", "{}"))
             elif type(record).__name__ == "Footer":
                 break
-    except (McapError, EOFError, ValueError, KeyError, IndexError) as e:
+    except Exception as e:  # a damaged chunk fails deep in the decoder (zstd, struct, ...): keep what came before
         complete = False
         why = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
         problem = f"the file ends early or is damaged after {len(steps)} steps ({why})"
