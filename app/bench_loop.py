@@ -66,30 +66,35 @@ def _measure(rate_hz: float, browser: bool, seconds: float, robot: str, log) -> 
 
 
 def recording_cost(steps: int = 1500, robot: str = "g1") -> dict:
-    """What recording adds to each loop step (building the step's record, pickling it, queueing it for the
-    recorder process), against the step itself, measured in this process on the same session."""
+    """What recording adds to each loop step (building the step's record, and per batch pickling and queueing it
+    for the recorder process), on average, against the step's median, in this process on the same session."""
     import multiprocessing as mp
     from multiprocessing.reduction import ForkingPickler
 
+    from app.server.loop import _LoopRecorder
     from app.server.session import TeleopSession, default_scenario
 
+    BATCH = _LoopRecorder.BATCH
     session = TeleopSession(default_scenario(robot))
     session.apply(cmd.SetOrientationTarget((0.0, 0.0, np.radians(45.0))))
     session.apply(cmd.Start())
     q = mp.get_context("spawn").Queue()
     step_s, record_s = np.zeros(steps), np.zeros(steps)
+    batch: list = []
     for k in range(steps):
         t0 = time.perf_counter()
         session.advance()
         t1 = time.perf_counter()
-        rec = session.step_record().pack()
-        ForkingPickler.dumps(rec)  # what the queue's feeder thread then does in the loop process, counted here
-        q.put(rec)
+        batch.append(session.step_record().pack())
+        if len(batch) == BATCH:  # as the loop does: one put per BATCH steps
+            ForkingPickler.dumps(("steps", batch))  # what the queue's feeder thread then does, counted here
+            q.put(("steps", batch))
+            batch = []
         record_s[k], step_s[k] = time.perf_counter() - t1, t1 - t0
     q.close()
     q.cancel_join_thread()
-    return {"step_ms_median": 1e3 * float(np.median(step_s)), "record_ms_median": 1e3 * float(np.median(record_s)),
-            "record_over_step": float(np.median(record_s) / np.median(step_s))}
+    return {"step_ms_median": 1e3 * float(np.median(step_s)), "record_ms_mean": 1e3 * float(np.mean(record_s)),
+            "record_over_step": float(np.mean(record_s) / np.median(step_s))}
 
 
 def run_loop_benchmark(seconds: float = 10.0, robot: str = "g1", rates=(100.0, 500.0), browser: bool = True,
@@ -101,6 +106,6 @@ def run_loop_benchmark(seconds: float = 10.0, robot: str = "g1", rates=(100.0, 5
             with contextlib.redirect_stdout(sys.stderr):  # viser's messages: stdout carries only the --json report
                 runs.append(_measure(rate, with_browser, seconds, robot, log))
     rec = recording_cost(robot=robot)
-    log(f"bench loop: recording costs {rec['record_ms_median']:.3f} ms per step, {100 * rec['record_over_step']:.1f} % "
+    log(f"bench loop: recording costs {rec['record_ms_mean']:.3f} ms per step, {100 * rec['record_over_step']:.1f} % "
         f"of the step ({rec['step_ms_median']:.3f} ms)")
     return {"loop": runs, "seconds_per_run": seconds, "recording": rec}

@@ -1,7 +1,7 @@
 """The recorder process: it drains a lossless queue of step and command records from the loop and writes them
 to MCAP, so that writing and compressing never run on the loop's time. It only observes.
 
-Queue items: `("open", path, metadata)` starts a file, then packed steps (tuples) and `CommandRecord`s, then
+Queue items: `("open", path, metadata)` starts a file, then `("steps", [packed steps])` and `CommandRecord`s, then
 `("close",)` finishes it (and its path is reported on `finished`); `STOP` ends the process.
 """
 
@@ -49,6 +49,9 @@ def _recorder_main(items, finished) -> None:
                     writer = None
             elif writer is None:
                 continue
+            elif isinstance(item, tuple) and item and item[0] == "steps":
+                for packed in item[1]:
+                    writer.step(StepRecord.unpack(packed))
             elif isinstance(item, tuple):
                 writer.step(StepRecord.unpack(item))
             elif isinstance(item, CommandRecord):

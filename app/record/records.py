@@ -54,9 +54,10 @@ class StepRecord:
         """A compact form for the queue to the recorder: the arrays in one float64 buffer (pickling a dataclass
         of many small arrays costs the loop several times more)."""
         present = [getattr(self, k) for k in self._ARRAYS]
-        shapes = tuple(None if a is None else np.shape(a) for a in present)
-        flat = np.concatenate([np.ravel(a) for a in present if a is not None]).astype(float, copy=False)
-        return (*(getattr(self, k) for k in self._SCALARS), shapes, flat.tobytes())
+        present = [a if a is None or isinstance(a, np.ndarray) else np.asarray(a, dtype=float) for a in present]
+        shapes = tuple(None if a is None else a.shape for a in present)
+        flat = np.concatenate([a.reshape(-1) for a in present if a is not None])
+        return (*(getattr(self, k) for k in self._SCALARS), shapes, flat.astype(float, copy=False).tobytes())
 
     @classmethod
     def unpack(cls, packed: tuple) -> StepRecord:

@@ -208,7 +208,7 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
             pacer.started_step(now, session.t)
             try:
                 if session.advance() and recorder is not None and recorder.path:
-                    recorder.queue.put(session.step_record().pack())
+                    recorder.step(session)
             except Exception as e:  # the loop survives a failed step; the robot is stopped
                 session.run_state = "paused"
                 session.message = f"step failed, paused: {type(e).__name__}: {e}"
@@ -224,16 +224,30 @@ class _LoopRecorder:
     """The loop's side of recording: the accepted commands since the loop started (the prelude a replay needs
     to rebuild the state a recording begins in) and the feed to the recorder process."""
 
+    BATCH = 10  # steps per queue put: one put per step cost the loop more than building the records
+
     def __init__(self, queue, spec: LoopSpec, session):
         self.queue, self.spec, self.session = queue, spec, session
         self.initial_scenario = session.scenario.data
         self.log: list[dict] = []
         self.path = ""
+        self._batch: list[tuple] = []
+
+    def step(self, session) -> None:
+        self._batch.append(session.step_record().pack())
+        if len(self._batch) >= self.BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._batch:
+            self.queue.put(("steps", self._batch))
+            self._batch = []
 
     def command(self, rec) -> None:
         if rec.ok and rec.name not in ("StartRecording", "StopRecording"):
             self.log.append(rec.to_json())
         if self.path:
+            self.flush()  # steps and commands reach the file in the order they happened
             self.queue.put(rec)
 
     def start(self, path: str) -> str:
@@ -245,6 +259,7 @@ class _LoopRecorder:
                                 prelude=list(self.log), start_step=s.steps)
         if self.path:
             self.stop()
+        self._batch = []
         self.queue.put(("open", path, meta))
         self.path = path
         return path
@@ -252,6 +267,7 @@ class _LoopRecorder:
     def stop(self) -> str:
         path, self.path = self.path, ""
         if path:
+            self.flush()
             self.queue.put(("close",))
         return path
 
