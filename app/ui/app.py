@@ -67,7 +67,8 @@ class History:
                 self.rows.clear()
             else:
                 return
-        self.rows.append((s.t, s.feature_error, np.degrees(s.orientation_error), s.momentum_norm,
+        feature_error = s.feature_error if s.mode == "visual_servoing" else np.nan  # no image goal otherwise
+        self.rows.append((s.t, feature_error, np.degrees(s.orientation_error), s.momentum_norm,
                           s.min_distance * 1e3 if np.isfinite(s.min_distance) else np.nan))
         while self.rows and self.rows[0][0] < s.t - self.window_s:
             self.rows.popleft()

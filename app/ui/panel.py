@@ -229,7 +229,7 @@ class ClientPanel:
             "Run state": snap.run_state + (f" ({snap.scenario})" if snap.scenario != "interactive" else ""),
             "Recording": snap.recording or "off",
             "Orientation error (deg)": f"{np.degrees(snap.orientation_error):.3f}",
-            "Feature error": f"{snap.feature_error:.2e}",
+            "Feature error": f"{snap.feature_error:.2e}" if snap.mode == "visual_servoing" else "-",
             "Momentum |h|": f"{snap.momentum_norm:.1e}",
             "Min distance (mm)": f"{snap.min_distance * 1e3:.1f}" if np.isfinite(snap.min_distance) else "-",
             "QP status": qp,
