@@ -8,7 +8,6 @@ browser, then with one headless Debian Chromium rendering the page. The aim is p
 from __future__ import annotations
 
 import contextlib
-import socket
 import sys
 import time
 
@@ -18,18 +17,13 @@ from app.server import commands as cmd
 from app.server.loop import LoopSpec
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _measure(rate_hz: float, browser: bool, seconds: float, robot: str, log) -> dict:
     from app.ui.app import TeleopApp
+    from app.ui.world_view import free_port
 
     dt = 1.0 / rate_hz
     window = int(seconds * rate_hz)
-    app = TeleopApp(LoopSpec(robot=robot, overrides=(f"dt={dt}",), timing_window=window), port=_free_port())
+    app = TeleopApp(LoopSpec(robot=robot, overrides=(f"dt={dt}",), timing_window=window), port=free_port())
     pw = chromium = None
     try:
         if browser:

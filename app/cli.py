@@ -114,8 +114,6 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     check_speed(args.speed)
     if not 0 < args.port < 65536:
         raise ConfigError("--port", f"must be in 1..65535, got {args.port}")
-    import time
-
     record_dir = Path(args.record_dir or "sessions")
     try:
         record_dir.mkdir(parents=True, exist_ok=True)
@@ -123,22 +121,29 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         raise ConfigError("--record-dir", f"cannot create {record_dir}: {e.strerror or e}") from None
     record_path = None
     if args.record_dir:
-        record_path = str(record_dir / time.strftime("session-%Y%m%d-%H%M%S.mcap"))
+        from app.record.recorder import recording_name
+
+        record_path = str(record_dir / recording_name(""))
         print(f"orbit-teleop: recording to {record_path}", file=sys.stderr)
     spec = LoopSpec(robot=args.robot, scenario=args.scenario, overrides=tuple(args.set), speed=args.speed,
                     record_dir=str(record_dir), record_path=record_path)
     if args.host not in LOOPBACK:
         print(f"orbit-teleop: warning: serving on {args.host}: anyone who can reach this address on the network "
               "can drive the robot", file=sys.stderr)
-    _check_port_free(args.host, args.port)
-    _stop_on_sigterm()
     print(f"orbit-teleop: starting {args.robot} ...", file=sys.stderr, flush=True)
+    return _serve_until_stopped(lambda: TeleopApp(spec, host=args.host, port=args.port), args.host, args.port,
+                                "(paused at q_d: take control, set a target, press Start; Ctrl-C quits)")
+
+
+def _serve_until_stopped(make_app, host: str, port: int, hint: str) -> int:
+    """Starts a browser app on a port known to be free, prints its address, and closes it on Ctrl-C or SIGTERM."""
+    _check_port_free(host, port)
+    _stop_on_sigterm()
     try:
-        app = TeleopApp(spec, host=args.host, port=args.port)
+        app = make_app()
     except OSError as e:
-        raise ConfigError("--port", f"cannot listen on {args.host}:{args.port}: {e.strerror or e}") from None
-    print(f"orbit-teleop: open {app.url} (paused at q_d: take control, set a target, press Start; Ctrl-C quits)",
-          flush=True)
+        raise ConfigError("--port", f"cannot listen on {host}:{port}: {e.strerror or e}") from None
+    print(f"orbit-teleop: open {app.url} {hint}", flush=True)
     try:
         app.wait_closed()
     except KeyboardInterrupt:
@@ -148,16 +153,23 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_replay(args: argparse.Namespace) -> int:
+def _read_recording(path: str, doing: str):
+    """A recording for a command; a file that is not one is a ConfigError, an incomplete one a warning."""
     from app.record.mcap_file import RecordingError, read_recording
-    from app.record.verify import verify
 
     try:
-        rec = read_recording(args.file)
+        rec = read_recording(path)
     except RecordingError as e:
         raise ConfigError("FILE", str(e)) from None
     if not rec.complete:
-        print(f"orbit-teleop: warning: {args.file}: {rec.problem}; using what is readable", file=sys.stderr)
+        print(f"orbit-teleop: warning: {path}: {rec.problem}; {doing} what is readable", file=sys.stderr)
+    return rec
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from app.record.verify import verify
+
+    rec = _read_recording(args.file, "verifying" if args.verify else "replaying")
     if not args.verify:
         return _replay_in_browser(rec, args)
     result = verify(rec)
@@ -173,20 +185,8 @@ def _replay_in_browser(rec, args: argparse.Namespace) -> int:
         raise ConfigError("FILE", f"{args.file} holds no control steps to replay")
     if args.host not in LOOPBACK:
         print(f"orbit-teleop: warning: serving the replay on {args.host}", file=sys.stderr)
-    _check_port_free(args.host, args.port)
-    _stop_on_sigterm()
-    try:
-        app = ReplayApp(rec, host=args.host, port=args.port)
-    except OSError as e:
-        raise ConfigError("--port", f"cannot listen on {args.host}:{args.port}: {e.strerror or e}") from None
-    print(f"orbit-teleop: replaying {args.file}: open {app.url} (Ctrl-C quits)", flush=True)
-    try:
-        app.wait_closed()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        app.close()
-    return 0
+    return _serve_until_stopped(lambda: ReplayApp(rec, host=args.host, port=args.port), args.host, args.port,
+                                f"to replay {args.file} (Ctrl-C quits)")
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:
@@ -213,14 +213,8 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 
 def _cmd_export(args: argparse.Namespace) -> int:
     from app.record.export import export
-    from app.record.mcap_file import RecordingError, read_recording
 
-    try:
-        rec = read_recording(args.file)
-    except RecordingError as e:
-        raise ConfigError("FILE", str(e)) from None
-    if not rec.complete:
-        print(f"orbit-teleop: warning: {args.file}: {rec.problem}; exporting what is readable", file=sys.stderr)
+    rec = _read_recording(args.file, "exporting")
     if not rec.steps:
         raise ConfigError("FILE", f"{args.file} holds no control steps to export")
     try:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import re
-import socket
 import time
 from pathlib import Path
 
@@ -19,15 +18,10 @@ from playwright.sync_api import expect
 from app.model.frames import rotation_from_wxyz
 from app.server.loop import LoopSpec
 from app.tools.browser import NoBrowser, chromium_path, launch
+from app.ui.world_view import free_port
 
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts" / "browser"
 VIEWPORT = {"width": 1200, "height": 780}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")

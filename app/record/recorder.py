@@ -21,6 +21,12 @@ def _recorder_main(items, finished) -> None:
 
     parent = os.getppid()
     writer = None
+
+    def finish() -> None:
+        if writer is not None:
+            writer.close()
+            finished.put((str(writer.path), True, f"{writer.steps} steps"))
+
     try:
         while True:
             try:
@@ -33,33 +39,26 @@ def _recorder_main(items, finished) -> None:
                 continue
             if item == STOP:
                 break
-            if isinstance(item, tuple) and item and item[0] == "open":
-                if writer is not None:
-                    writer.close()
-                    finished.put((str(writer.path), True, f"{writer.steps} steps"))
+            kind = item[0] if isinstance(item, tuple) and item else None
+            if kind == "open":
+                finish()
                 try:
                     writer = SessionWriter(item[1], item[2])
                 except OSError as e:
                     finished.put((item[1], False, f"cannot write: {e.strerror or e}"))
                     writer = None
-            elif isinstance(item, tuple) and item and item[0] == "close":
-                if writer is not None:
-                    writer.close()
-                    finished.put((str(writer.path), True, f"{writer.steps} steps"))
-                    writer = None
+            elif kind == "close":
+                finish()
+                writer = None
             elif writer is None:
                 continue
-            elif isinstance(item, tuple) and item and item[0] == "steps":
+            elif kind == "steps":
                 for packed in item[1]:
                     writer.step(StepRecord.unpack(packed))
-            elif isinstance(item, tuple):
-                writer.step(StepRecord.unpack(item))
             elif isinstance(item, CommandRecord):
                 writer.command(item)
     finally:
-        if writer is not None:
-            writer.close()
-            finished.put((str(writer.path), True, f"{writer.steps} steps"))
+        finish()
 
 
 class RecorderProcess:

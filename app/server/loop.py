@@ -403,6 +403,10 @@ class LoopProcess:
             reply = self._replies.get(timeout=timeout) if timeout > 0 else self._replies.get_nowait()
         except queue.Empty:
             return
+        self._file(reply)
+
+    def _file(self, reply: cmd.Reply) -> None:
+        """A reply goes to whoever `request`s it, else to `replies()`."""
         with self._lock:
             if reply.id in self._waited:
                 self._received[reply.id] = reply
@@ -413,12 +417,9 @@ class LoopProcess:
         """Replies to commands sent with `send` (nobody waits for them), oldest first."""
         while True:
             try:
-                reply = self._replies.get_nowait()
+                self._file(self._replies.get_nowait())
             except queue.Empty:
                 break
-            with self._lock:
-                (self._received.__setitem__(reply.id, reply) if reply.id in self._waited
-                 else self._unclaimed.append(reply))
         with self._lock:
             out = list(self._unclaimed)
             self._unclaimed.clear()

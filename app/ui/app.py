@@ -22,13 +22,12 @@ from app.model.robot_model import RobotModel
 from app.server import commands as cmd
 from app.server.loop import LoopProcess, LoopSpec
 from app.server.snapshot import Snapshot
-from app.ui.camera_view import CameraLayer
 from app.ui.capsule_view import CapsuleLayer
 from app.ui.panel import ClientPanel
 from app.ui.robot_view import RobotView
+from app.ui.world_view import add_feature_panel, add_goal_frame, add_world, place_viewer
 
 SCENARIOS_DIR = ROBOT_MODELS_DIR.parent / "scenarios"
-VIEWER_POSITION = np.array([2.0, -2.1, 1.1])
 
 
 def scenario_presets(robot: str, directory: Path = SCENARIOS_DIR) -> dict[str, str]:
@@ -43,15 +42,6 @@ def scenario_presets(robot: str, directory: Path = SCENARIOS_DIR) -> dict[str, s
         except Exception:  # a broken file is reported when it is loaded, not here
             out[path.stem] = str(path)
     return out
-
-
-def _facing(position: np.ndarray, viewer: np.ndarray) -> np.ndarray:
-    """Rotation of an image panel at `position` seen upright from `viewer` (OpenCV axes: x right, y down)."""
-    z = position - viewer
-    z /= np.linalg.norm(z)
-    y = np.array([0.0, 0.0, -1.0]) - z * (-z[2])
-    y /= np.linalg.norm(y)
-    return np.column_stack([np.cross(y, z), y, z])
 
 
 class History:
@@ -98,20 +88,16 @@ class TeleopApp:
         self.port = self.server.get_port()
         self.host = host
         scene = self.server.scene
-        scene.set_up_direction("+z")
-        scene.add_grid("/grid", width=6.0, height=6.0, position=(0.0, 0.0, -1.2), cell_color=(200, 200, 210))
+        self.board = add_world(self.server, snap.board)
         self.robot_view = RobotView(self.server, self.robot)
-        self.board = self._add_board(snap.board)
-        self.goal_frame = scene.add_frame("/goal", axes_length=0.35, axes_radius=0.008, origin_radius=0.02)
+        self.goal_frame = add_goal_frame(self.server)
         scene.add_label("/goal/label", "target", position=(0.0, 0.0, 0.38))
         self.base_frame = scene.add_frame("/base", axes_length=0.2, axes_radius=0.012, origin_radius=0.0)
         self.gizmo = scene.add_transform_controls("/gizmo", scale=0.45, disable_axes=True, disable_sliders=True,
                                                   depth_test=False)
         self.gizmo.on_update(self._gizmo_moved)
         self.capsules = CapsuleLayer(self.server, snap.capsules)
-        panel_at = np.array([0.1, 1.25, 0.45])
-        self.camera_layer = CameraLayer(self.server, self.camera, panel_at, _facing(panel_at, VIEWER_POSITION),
-                                        self._markers_moved)
+        self.camera_layer = add_feature_panel(self.server, self.camera, self._markers_moved)
         self.panels: dict[int, ClientPanel] = {}
         self._panels_lock = threading.Lock()
         self.history = History(plot_window_s)
@@ -130,14 +116,6 @@ class TeleopApp:
         self._thread.start()
 
     # --- scene -----------------------------------------------------------------------------------------------
-    def _add_board(self, corners: np.ndarray):
-        faces = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
-        handle = self.server.scene.add_mesh_simple("/board", corners.astype(np.float32), faces,
-                                                   color=(235, 235, 225), side="double", cast_shadow=False,
-                                                   receive_shadow=False)
-        self.server.scene.add_label("/board_label", "target board", position=corners[0])
-        return handle
-
     def _publish_once(self, snap: Snapshot, detail: bool) -> None:
         q = snap.q
         base_R = pin.Quaternion(q[3:7]).matrix()
@@ -218,8 +196,7 @@ class TeleopApp:
 
     # --- clients ---------------------------------------------------------------------------------------------
     def _connect(self, client: viser.ClientHandle) -> None:
-        client.camera.position = VIEWER_POSITION
-        client.camera.look_at = (0.0, 0.3, 0.1)
+        place_viewer(client)
         panel = ClientPanel(client, self.send, self.presets, 4, self.camera, self.capsules.set_visible)
         with self._panels_lock:
             self.panels[client.client_id] = panel

@@ -9,7 +9,6 @@ static server: `python -m http.server -d DIR`, then `http://localhost:8000/?play
 from __future__ import annotations
 
 import shutil
-import socket
 from importlib import resources
 from pathlib import Path
 
@@ -24,12 +23,7 @@ from app.record.mcap_file import Recording
 from app.server.snapshot import CapsuleView
 from app.ui.capsule_view import CapsuleLayer
 from app.ui.robot_view import RobotView
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from app.ui.world_view import add_goal_frame, add_world, free_port
 
 
 def write_html_replay(rec: Recording, out: Path, rate_hz: float = 15.0, start_s: float = 0.0,
@@ -43,14 +37,13 @@ def write_html_replay(rec: Recording, out: Path, rate_hz: float = 15.0, start_s:
     data = robot.model.createData()
     settings = rec.metadata.get("settings", {})
     d_s, d_act = float(settings.get("d_s", 0.03)), float(settings.get("d_activation", 0.15))
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
-        server.scene.set_up_direction("+z")
-        server.scene.add_grid("/grid", width=6.0, height=6.0, position=(0.0, 0.0, -1.2))
+        add_world(server)
         view = RobotView(server, robot)
         q0 = np.asarray(rec.steps[0].q)
         capsules = CapsuleLayer(server, CapsuleView.at(caps, robot.model, data, q0, d_act))
-        goal = server.scene.add_frame("/goal", axes_length=0.35, axes_radius=0.008, origin_radius=0.02)
+        goal = add_goal_frame(server)
         serializer = server.get_scene_serializer()
         times = np.arange(start_s, end_s + 1e-9, 1.0 / rate_hz)
         for k, tk in enumerate(times):

@@ -19,11 +19,10 @@ from app.record.export import time_series
 from app.record.mcap_file import Recording
 from app.server.snapshot import CapsuleView
 from app.sim.world import BoardWorld
-from app.ui.app import VIEWER_POSITION, _facing
-from app.ui.camera_view import CameraLayer
 from app.ui.capsule_view import CapsuleLayer
 from app.ui.panel import PLOTS
 from app.ui.robot_view import RobotView
+from app.ui.world_view import add_feature_panel, add_goal_frame, add_world, place_viewer
 
 REPLAY_STATUS = ("Recorded time (s)", "Run state", "Orientation error (deg)", "Feature error", "Momentum |h|",
                  "Min distance (mm)", "QP status", "Step time (ms)")
@@ -48,19 +47,13 @@ class ReplayApp:
         self.t = self.series["t"]
         self.server = viser.ViserServer(host=host, port=port, label="Orbit Teleop replay", verbose=False)
         self.port, self.host = self.server.get_port(), host
-        scene = self.server.scene
-        scene.set_up_direction("+z")
-        scene.add_grid("/grid", width=6.0, height=6.0, position=(0.0, 0.0, -1.2), cell_color=(200, 200, 210))
+        add_world(self.server, self.world.corners)
         self.robot_view = RobotView(self.server, self.robot)
-        faces = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
-        scene.add_mesh_simple("/board", self.world.corners.astype(np.float32), faces, color=(235, 235, 225),
-                              side="double", cast_shadow=False, receive_shadow=False)
-        self.goal_frame = scene.add_frame("/goal", axes_length=0.35, axes_radius=0.008, origin_radius=0.02)
+        self.goal_frame = add_goal_frame(self.server)
         self.capsule_layer = CapsuleLayer(self.server, self._capsules_at(0))
-        panel_at = np.array([0.1, 1.25, 0.45])
-        self.camera_layer = CameraLayer(self.server, self.robot.camera, panel_at, _facing(panel_at, VIEWER_POSITION),
-                                        lambda *_: None, title="head camera (recorded)")
-        self.server.on_client_connect(self._connect)
+        self.camera_layer = add_feature_panel(self.server, self.robot.camera, lambda *_: False,
+                                              title="head camera (recorded)")
+        self.server.on_client_connect(place_viewer)
         gui = self.server.gui
         gui.add_markdown(f"**Replay** of a {rec.metadata.get('kind')} on {rec.metadata.get('robot')}: "
                          f"{len(rec.steps)} steps, {self.t[-1]:.2f} s" + ("" if rec.complete else
@@ -89,11 +82,6 @@ class ReplayApp:
         self._plot_all()
         self._thread = threading.Thread(target=self._run, name="replay", daemon=True)
         self._thread.start()
-
-    @staticmethod
-    def _connect(client: viser.ClientHandle) -> None:
-        client.camera.position = VIEWER_POSITION
-        client.camera.look_at = (0.0, 0.3, 0.1)
 
     @property
     def url(self) -> str:
