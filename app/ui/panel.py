@@ -41,6 +41,7 @@ class ClientPanel:
         self._shown_goal_px: np.ndarray | None = None
         self._shown_gains: dict[str, float] = {}
         self._shown_speed: float | None = None
+        self._shown_choice: tuple[str, str] | None = None
         self._edited_at: dict[str, float] = {}
         self._incomplete: dict[str, tuple[float, object]] = {}
         self.force_sync = True
@@ -197,8 +198,12 @@ class ClientPanel:
         self.show_capsules.value = capsules_visible
         self.record.visible = not snap.recording
         self.stop_record.visible = bool(snap.recording)
-        self.mode.value = MODE_LABELS[snap.mode]
-        self.controller.value = CONTROLLER_LABELS[snap.controller]
+        # Set only when the loop's value changes (or a refusal asks): a choice the browser just made must not be
+        # overwritten before its callback has read it.
+        if self.force_sync or (snap.mode, snap.controller) != self._shown_choice:
+            self.mode.value = MODE_LABELS[snap.mode]
+            self.controller.value = CONTROLLER_LABELS[snap.controller]
+            self._shown_choice = (snap.mode, snap.controller)
         goal_deg = np.degrees(snap.goal_rpy)
         changed = self._shown_goal_rpy is None or np.max(np.abs(goal_deg - self._shown_goal_rpy)) > 1e-6
         if self.force_sync or (changed and not self._editing("rpy")):
