@@ -8,11 +8,10 @@ even; a reader retries when the counter was odd or changed while it copied.
 from __future__ import annotations
 
 import pickle
-import struct
 import time
 from multiprocessing import shared_memory
 
-_HEADER = struct.Struct("<qq")  # sequence, payload length
+_HEADER_BYTES = 16  # sequence, payload length: two native int64 words
 
 
 class ChannelFull(ValueError):
@@ -22,40 +21,51 @@ class ChannelFull(ValueError):
 class LatestValue:
     def __init__(self, name: str | None = None, size: int = 1 << 20, create: bool = True):
         if create:
-            self._shm = shared_memory.SharedMemory(name=name, create=True, size=size + _HEADER.size)
-            _HEADER.pack_into(self._shm.buf, 0, 0, 0)
+            self._shm = shared_memory.SharedMemory(name=name, create=True, size=size + _HEADER_BYTES)
         else:
             self._shm = shared_memory.SharedMemory(name=name, create=False)
+        if create:
+            header = self._header()
+            header[1] = 0
+            header[0] = 0
         self.name = self._shm.name
-        self.capacity = self._shm.size - _HEADER.size
+        self.capacity = self._shm.size - _HEADER_BYTES
         self._owner = create
         self._seq = 0
+
+    def _header(self) -> memoryview:
+        """Each header word stored and loaded whole (aligned native int64): struct's "<q" writes byte by byte,
+        and a reader could see a torn counter, e.g. 0 between 255 and 256. A fresh view per call, so no view
+        outlives the mapping and `SharedMemory.close` never meets an exported buffer."""
+        return self._shm.buf[:_HEADER_BYTES].cast("q")
 
     def write(self, value) -> None:
         payload = pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
         if len(payload) > self.capacity:
             raise ChannelFull(f"value of {len(payload)} bytes exceeds the channel's {self.capacity}")
-        buf = self._shm.buf
+        header = self._header()
         self._seq += 1
-        _HEADER.pack_into(buf, 0, self._seq, len(payload))  # odd: writing
-        buf[_HEADER.size:_HEADER.size + len(payload)] = payload
+        header[0] = self._seq  # odd: writing
+        header[1] = len(payload)
+        self._shm.buf[_HEADER_BYTES:_HEADER_BYTES + len(payload)] = payload
         self._seq += 1
-        _HEADER.pack_into(buf, 0, self._seq, len(payload))
+        header[0] = self._seq
 
     def sequence(self) -> int:
-        return _HEADER.unpack_from(self._shm.buf, 0)[0]
+        return self._header()[0]
 
     def read(self, timeout: float = 0.5):
         """The newest value, or None if nothing was written yet. Retries while a write is under way."""
-        buf = self._shm.buf
+        buf, header = self._shm.buf, self._header()
         deadline = time.monotonic() + timeout
         while True:
-            seq, n = _HEADER.unpack_from(buf, 0)
+            seq = header[0]
             if seq == 0:
                 return None
             if seq % 2 == 0:
-                payload = bytes(buf[_HEADER.size:_HEADER.size + n])
-                if _HEADER.unpack_from(buf, 0)[0] == seq:
+                n = header[1]
+                payload = bytes(buf[_HEADER_BYTES:_HEADER_BYTES + n])
+                if header[0] == seq:
                     return pickle.loads(payload)
             if time.monotonic() > deadline:
                 raise TimeoutError("the channel's writer did not finish a write in time")

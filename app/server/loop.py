@@ -390,12 +390,16 @@ class LoopProcess:
                     self._waited.discard(cid)
                     return self._received.pop(cid)
             self._pump(min(0.05, max(0.0, deadline - time.monotonic())))
-            dead = not self._process.is_alive() and self._replies.empty()
-            if dead or time.monotonic() > deadline:
+            if not self._process.is_alive():
+                self._pump(1.0)  # a reply put just before the process exited may still be on its way
+                with self._lock:
+                    if cid in self._received:
+                        continue
+                    self._waited.discard(cid)
+                raise RuntimeError(f"the loop process exited (code {self._process.exitcode})")
+            if time.monotonic() > deadline:
                 with self._lock:
                     self._waited.discard(cid)
-                if not self._process.is_alive():
-                    raise RuntimeError(f"the loop process exited (code {self._process.exitcode})")
                 raise TimeoutError(f"no reply to command {cid} within {timeout} s")
 
     def _pump(self, timeout: float) -> None:
