@@ -17,6 +17,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from app.runner.run import ScenarioRunner, write_outputs
 
     scenario = load_scenario(args.scenario, args.set)
+    if args.compare_dynamics and scenario.sim != "kinematic":
+        raise ConfigError("--compare-dynamics", 'runs the scenario kinematically first: it needs sim = "kinematic"')
     runner = ScenarioRunner(scenario)
     writer = None
     if args.record:
@@ -44,6 +46,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     finally:
         if writer is not None:
             writer.close()
+    if args.compare_dynamics:
+        from app.runner.compare import compare_dynamics
+
+        result.summary.update(compare_dynamics(runner.robot, result.q, result.v, scenario.dt, scenario.physics_dt))
     try:
         write_outputs(result, Path(args.out))
     except OSError as e:
@@ -59,6 +65,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"{s['qp_failures']} | relaxations {s['constraint_relaxations']} | step {s['step_time_ms_median']:.3f} ms"
         f" median -> {args.out}"
     )
+    if "kinematic_dynamic_gap_deg" in s:
+        print(f"  dynamics: kinematic/dynamic base gap {s['kinematic_dynamic_gap_deg']:.4f} deg at the end | momentum"
+              f" drift {s['dynamic_linear_momentum_drift']:.1e} kg m/s, {s['dynamic_angular_momentum_drift']:.1e}"
+              f" kg m^2/s")
+    if s.get("features_lost"):
+        print(f"  camera: {'; '.join(s['features_lost'])} ({s['features_lost_steps']} steps held)")
     return 0
 
 
@@ -243,6 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override a scenario key, e.g. --set duration_s=5 --set target.base_rpy_deg=[0,0,45]")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--record", metavar="FILE", help="also record the run to an MCAP file")
+    run.add_argument("--compare-dynamics", action="store_true",
+                     help="then replay the commanded joint motion open loop in MuJoCo and report the base "
+                          "orientation gap (kinematic_dynamic_gap_deg)")
     run.set_defaults(func=_cmd_run)
 
     bench = sub.add_parser("bench", help="time the control step, per part and per QP back-end, against PlaCo")

@@ -108,6 +108,22 @@ class CapsuleSpec:
 
 
 @dataclass(frozen=True)
+class DynamicsConfig:
+    """How the robot is simulated dynamically (MuJoCo) and how its joints track the controller's command.
+
+    `armature`: rotor inertia reflected through the gearbox, kg m^2, per joint name (others: `default_armature`).
+    Each joint servo's gains come from the joint-space mass matrix (`app.sim.servo`): kp = m_i w^2,
+    kd = 2 zeta m_i w with w = 2 pi `servo_hz`, m_i the inertia the joint's torque meets at `q_d`.
+    """
+
+    default_armature: float = 0.01
+    armature: dict[str, float] = field(default_factory=dict)
+    servo_hz: float = 30.0
+    damping_ratio: float = 1.0
+    feedforward: bool = True  # inverse-dynamics feed-forward on the reference trajectory
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     name: str
     directory: Path
@@ -122,6 +138,7 @@ class RobotConfig:
     capsules: tuple[CapsuleSpec, ...] = ()
     pairs: tuple[tuple[str, str], ...] = ()
     adjacent_pairs: tuple[tuple[str, str], ...] = field(default=())  # pairs that touch by construction
+    dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
 
     def capsule_names(self) -> list[str]:
         return [c.name for c in self.capsules]
@@ -173,6 +190,23 @@ def load_robot_config(name_or_dir: str | Path, models_dir: Path = ROBOT_MODELS_D
     base_v_max = lim.float("base_v_max", 5.0, positive=True)
     lim.finish()
 
+    dyn = t.table("dynamics", {})
+    defaults = DynamicsConfig()
+    default_armature = dyn.float("armature_kgm2", defaults.default_armature, minimum=0.0, maximum=10.0)
+    per_joint = dyn.raw("armature_kgm2_by_joint", {})
+    if not isinstance(per_joint, dict):
+        raise dyn.error("armature_kgm2_by_joint", "expected a table of joint = kg m^2")
+    armature = {joint: check_float(f"{dyn.key('armature_kgm2_by_joint')}.{joint}", value, minimum=0.0, maximum=10.0,
+                                   source=source) for joint, value in per_joint.items()}
+    dynamics = DynamicsConfig(
+        default_armature=default_armature,
+        armature=armature,
+        servo_hz=dyn.float("servo_hz", defaults.servo_hz, positive=True, maximum=200.0),
+        damping_ratio=dyn.float("damping_ratio", defaults.damping_ratio, positive=True, maximum=5.0),
+        feedforward=dyn.bool("feedforward", defaults.feedforward),
+    )
+    dyn.finish()
+
     locked = t.raw("locked_joints", [])
     if not isinstance(locked, list) or not all(isinstance(j, str) for j in locked):
         raise t.error("locked_joints", "expected an array of joint names")
@@ -195,6 +229,7 @@ def load_robot_config(name_or_dir: str | Path, models_dir: Path = ROBOT_MODELS_D
         capsules=capsules,
         pairs=pairs,
         adjacent_pairs=adjacent,
+        dynamics=dynamics,
     )
 
 

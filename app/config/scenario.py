@@ -25,7 +25,9 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-SIMULATIONS = ("kinematic",)
+SIMULATIONS = ("kinematic", "dynamic")
+FEATURE_SOURCES = ("projected", "rendered")
+MARKERS = ("red", "green", "blue", "yellow")
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,20 @@ class TargetChange:
 class Board:
     distance_m: float = 1.0
     size_m: float = 0.3
+    marker_radius_m: float | None = None  # the rendered discs; default a tenth of the size
+
+    @property
+    def marker_radius(self) -> float:
+        return 0.1 * self.size_m if self.marker_radius_m is None else self.marker_radius_m
+
+
+@dataclass(frozen=True)
+class Occlusion:
+    """A disc hides marker `marker` (0-3: red, green, blue, yellow) from the rendered camera over a time span."""
+
+    marker: int
+    from_s: float
+    to_s: float
 
 
 @dataclass(frozen=True)
@@ -62,6 +78,10 @@ class Scenario:
     board: Board = field(default_factory=Board)
     changes: tuple[TargetChange, ...] = ()
     image_margin_px: float = 10.0
+    physics_dt: float = 1e-3  # the dynamic simulation's step (RK4), s
+    features: str = "projected"  # "rendered": measured on MuJoCo's images of the board
+    camera_hz: float = 15.0
+    occlusions: tuple[Occlusion, ...] = ()
     source: str | None = None
     data: dict | None = None  # the validated input (after overrides): a recording keeps it to rebuild the run
 
@@ -152,13 +172,31 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
     if controller == "placo" and mode != "base_orientation":
         raise t.error("controller", "the PlaCo baseline supports mode = \"base_orientation\" only")
     margin = t.float("image_margin_px", Scenario.image_margin_px, minimum=0.0)
+    physics_dt = t.float("physics_dt", Scenario.physics_dt, positive=True, maximum=dt)
+    if abs(dt / physics_dt - round(dt / physics_dt)) > 1e-9:
+        raise t.error("physics_dt", f"must divide the control period dt = {dt} s")
+    features = t.str("features", Scenario.features, choices=FEATURE_SOURCES)
+    camera_hz = t.float("camera_hz", Scenario.camera_hz, positive=True, maximum=1.0 / dt)
 
     bt = t.table("board", {})
+    size_m = bt.float("size_m", Board.size_m, positive=True, maximum=5.0)
     board = Board(
         distance_m=bt.float("distance_m", Board.distance_m, minimum=0.2, maximum=20.0),
-        size_m=bt.float("size_m", Board.size_m, positive=True, maximum=5.0),
+        size_m=size_m,
+        marker_radius_m=bt.float("marker_radius_m", 0.1 * size_m, positive=True, maximum=0.25 * size_m),
     )
     bt.finish()
+    occlusions = []
+    for ot in t.tables("occlusions"):
+        marker = ot.str("marker", choices=MARKERS)
+        from_s = ot.float("from_s", minimum=0.0)
+        to_s = ot.float("to_s", minimum=0.0)
+        if to_s <= from_s:
+            raise ot.error("to_s", f"must be after from_s = {from_s}")
+        ot.finish()
+        occlusions.append(Occlusion(MARKERS.index(marker), from_s, to_s))
+    if occlusions and features != "rendered":
+        raise t.error("occlusions", 'only the rendered camera can be occluded: set features = "rendered"')
 
     target = _parse_target(t.table("target"), mode)
     changes = []
@@ -186,6 +224,10 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
         board=board,
         changes=tuple(changes),
         image_margin_px=margin,
+        physics_dt=physics_dt,
+        features=features,
+        camera_hz=camera_hz,
+        occlusions=tuple(occlusions),
         source=source,
         data=copy.deepcopy(data),
     )

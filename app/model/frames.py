@@ -30,3 +30,8 @@ def wxyz_batch_from_rotations(R: np.ndarray) -> np.ndarray:
     for k, Rk in enumerate(R):
         out[k] = wxyz_from_rotation(Rk)
     return out
+
+
+def xyzw_from_wxyz(wxyz) -> np.ndarray:
+    w, x, y, z = wxyz
+    return np.array([x, y, z, w], dtype=float)

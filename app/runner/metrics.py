@@ -51,3 +51,16 @@ def limit_violations(robot: RobotModel, q: np.ndarray, v: np.ndarray, dt: float)
         "velocity_limit_violations": int(np.count_nonzero(np.abs(vj) > lim.v_max + LIMIT_TOL)),
         "acceleration_limit_violations": int(np.count_nonzero(np.abs(acc) > lim.a_max + LIMIT_TOL / dt)),
     }
+
+
+def limit_excess(robot: RobotModel, q: np.ndarray, v: np.ndarray, dt: float) -> dict[str, float]:
+    """How far a measured trajectory goes beyond each limit (<= 0: within), for the dynamic simulation, where
+    the servos track the commanded motion with a small lag. Positions against the limits with their margin."""
+    lim = robot.limits
+    qj, vj = q[:, 7:], v[:, 6:]
+    acc = np.diff(vj, axis=0) / dt
+    return {
+        "measured_joint_limit_excess_rad": float(np.max(np.maximum(qj - lim.q_upper, lim.q_lower - qj))),
+        "measured_velocity_limit_excess": float(np.max(np.abs(vj) - lim.v_max)),
+        "measured_acceleration_limit_excess": float(np.max(np.abs(acc) - lim.a_max, initial=-np.inf)),
+    }

@@ -22,8 +22,8 @@ from app.model.camera import FeatureMeasurement
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
 from app.record.records import StepRecord
-from app.runner.metrics import limit_violations, max_reversals_in_window, velocity_reversals_per_s
-from app.sim.kinematic import KinematicSimulation
+from app.runner.metrics import limit_excess, limit_violations, max_reversals_in_window, velocity_reversals_per_s
+from app.sim.factory import make_feature_source, make_simulation
 from app.sim.world import BoardWorld, desired_features_from_rotation
 
 
@@ -49,13 +49,14 @@ class ScenarioRunner:
         self.robot = robot or RobotModel.load(scenario.robot)
         cfg = self.robot.config
         self.capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
-        self.sim = KinematicSimulation(self.robot)
+        self.sim = make_simulation(scenario.sim, self.robot, scenario.physics_dt)
         self.controller = make_controller(
             scenario.controller, self.robot, self.capsules, scenario.settings, scenario.mode
         )
         self.q0 = self.robot.q_d.copy()
         self.world = BoardWorld(self.robot, scenario.board.distance_m, scenario.board.size_m, self.q0)
         self.oMc0, self.R0, self.board = self.world.oMc0, self.world.R0, self.world.corners
+        self.camera = make_feature_source(scenario.features, self.robot, self.world, scenario)
         if scenario.mode == "visual_servoing":
             key = "board"
             check_features_in_image(self.features(self.q0).s, self.robot.camera, scenario.image_margin_px, key,
@@ -69,6 +70,7 @@ class ScenarioRunner:
         return resolve_target(self.scenario, self.world, target, key)
 
     def features(self, q: np.ndarray) -> FeatureMeasurement:
+        """The board's corners projected at `q` (the ground truth; the controller may see rendered ones)."""
         return self.world.features(q)
 
     def _apply_target(self, target) -> None:
@@ -85,13 +87,18 @@ class ScenarioRunner:
         dt, steps = sc.dt, sc.steps
         vs = sc.mode == "visual_servoing"
         q = self.q0.copy()
-        features = self.features(q) if vs else None
+        sim.reset(q)
+        dynamic = sc.sim == "dynamic"
+        camera = self.camera
+        camera.reset()
+        features = camera.measure(q, 0.0) if vs else None
         self.controller.reset(q, features)
         changes = dict(self.targets)
 
         T = steps + 1
         qs, vs_real = np.zeros((T, robot.nq)), np.zeros((T, robot.nv))
         qs[0] = q
+        q_cmd, v_cmd = (qs.copy(), vs_real.copy()) if dynamic else (qs, vs_real)  # what the controller commanded
         err = np.zeros(T)
         step_time = np.zeros(steps)
         parts: dict[str, np.ndarray] = {}
@@ -105,6 +112,11 @@ class ScenarioRunner:
         s_hist = np.zeros((T, 4, 2)) if vs else None
         com0 = sim.com(q)
         com_drift = 0.0
+        h0 = sim.momentum() if dynamic else np.zeros(6)
+        drift = np.zeros(2)
+        gap = np.zeros(T)
+        lost_steps = 0
+        lost_messages: set[str] = set()
         self.target = self.R0 if not vs else features.s
         err[0] = self._error(q, features)
         if vs:
@@ -121,6 +133,10 @@ class ScenarioRunner:
             q_next, v_real = sim.step(q, res.v, dt)
             h = sim.integrated_momentum(q, q_next, dt)
             lin[k], ang[k] = np.linalg.norm(h[:3]), np.linalg.norm(h[3:])
+            if dynamic:
+                drift = np.maximum(drift, [np.linalg.norm(h[:3] - h0[:3]), np.linalg.norm(h[3:] - h0[3:])])
+                gap[k + 1] = sim.prediction_gap()
+                q_cmd[k + 1], v_cmd[k + 1] = sim.q_pred, res.v
             residual[k] = res.momentum_residual
             min_dist[k] = res.min_distance
             status_counts[res.status] = status_counts.get(res.status, 0) + 1
@@ -131,7 +147,10 @@ class ScenarioRunner:
             qs[k + 1], vs_real[k + 1] = q, v_real
             com_drift = max(com_drift, float(np.linalg.norm(sim.com(q) - com0)))
             if vs:
-                features = self.features(q)
+                if not res.features_visible:
+                    lost_steps += 1
+                    lost_messages.add(camera.message)
+                features = camera.measure(q, (k + 1) * dt)
                 s_hist[k + 1] = features.s
             err[k + 1] = self._error(q, features)
             if observer is not None:
@@ -146,6 +165,7 @@ class ScenarioRunner:
             "mode": sc.mode,
             "controller": sc.controller,
             "sim": sc.sim,
+            "features": sc.features if vs else None,
             "solver": sc.settings.solver if sc.controller == "hierarchy" else "placo",
             "duration_s": sc.duration_s,
             "dt": dt,
@@ -154,6 +174,11 @@ class ScenarioRunner:
         if vs:
             summary["initial_feature_error"] = float(err[0])
             summary["final_feature_error"] = float(err[-1])
+            if sc.features == "rendered":
+                summary["final_feature_error_projected"] = float(np.linalg.norm(self.features(q).s - self.target))
+                summary["camera_frames"] = camera.frames
+                summary["features_lost_steps"] = lost_steps
+                summary["features_lost"] = sorted(m for m in lost_messages if m)
         else:
             summary["initial_orientation_error_deg"] = float(np.degrees(err[0]))
             summary["final_orientation_error_deg"] = float(np.degrees(err[-1]))
@@ -170,14 +195,21 @@ class ScenarioRunner:
                 "relaxed_constraints": relaxations,
                 "level2_failures": level2_failures,
                 "hold_steps": status_counts.get("hold", 0),
-                **limit_violations(robot, qs, vs_real, dt),
+                **limit_violations(robot, q_cmd, v_cmd, dt),
                 "max_velocity_reversals_per_s": velocity_reversals_per_s(vs_real[:, 6:], dt),
                 "max_velocity_reversals_in_1s": max_reversals_in_window(vs_real[:, 6:], dt),
                 "step_time_ms_median": float(np.median(step_time) * 1e3),
                 "step_time_ms_p99": float(np.percentile(step_time, 99) * 1e3),
             }
         )
+        if dynamic:
+            summary["dynamic_linear_momentum_drift"] = float(drift[0])
+            summary["dynamic_angular_momentum_drift"] = float(drift[1])
+            summary["kinematic_dynamic_gap_deg"] = float(np.degrees(gap[-1]))
+            summary["max_kinematic_dynamic_gap_deg"] = float(np.degrees(gap.max()))
+            summary.update(limit_excess(robot, qs, vs_real, dt))
         arrays = {"error": err, "step_time_s": step_time, "min_distance_m": min_dist,
+                  **({"kinematic_dynamic_gap": gap} if dynamic else {}),
                   "momentum_residual": residual, **{f"step_time_{p}_s": a for p, a in parts.items()}}
         if vs:
             arrays["s"] = s_hist

@@ -26,6 +26,9 @@ class KinematicSimulation:
         self.max_iterations = max_iterations
         self.tol = tol
 
+    def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> None:
+        """Nothing to reset: the kinematic simulation carries no state between steps."""
+
     def step(self, q: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Returns `q_next` and the velocity actually realised, `difference(q, q_next) / dt`."""
         m, d = self.model, self.data

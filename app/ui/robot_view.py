@@ -4,23 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-import trimesh
 import viser
 
 from app.model.frames import wxyz_from_rotation
+from app.model.meshes import visual_meshes
 from app.model.robot_model import RobotModel
-
-
-def _load_mesh(path: str, scale: np.ndarray, max_faces: int) -> trimesh.Trimesh:
-    mesh = trimesh.load(path, force="mesh")
-    mesh.apply_scale(scale)
-    if len(mesh.faces) > max_faces:
-        import fast_simplification
-
-        reduction = 1.0 - max_faces / len(mesh.faces)
-        v, f = fast_simplification.simplify(mesh.vertices, mesh.faces, target_reduction=reduction)
-        mesh = trimesh.Trimesh(v, f, process=False)
-    return mesh
 
 
 class RobotView:
@@ -34,19 +22,14 @@ class RobotView:
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()
-        geom = pin.buildGeomFromUrdf(self.model, str(robot.urdf_path), pin.GeometryType.VISUAL,
-                                     package_dirs=[str(robot.package_dir)])
         self.geoms = []
         self.handles = []
-        for k, obj in enumerate(geom.geometryObjects):
-            if not obj.meshPath:
-                continue
-            mesh = _load_mesh(obj.meshPath, obj.meshScale, max_faces)
-            rgb = tuple(int(255 * c) for c in np.clip(obj.meshColor[:3], 0.15, 1.0))
-            handle = server.scene.add_mesh_simple(f"{root}/{k}_{obj.name}", mesh.vertices.astype(np.float32),
+        for k, mesh in enumerate(visual_meshes(robot, max_faces)):
+            rgb = tuple(int(255 * c) for c in np.clip(mesh.rgba[:3], 0.15, 1.0))
+            handle = server.scene.add_mesh_simple(f"{root}/{k}_{mesh.name}", mesh.vertices.astype(np.float32),
                                                   mesh.faces.astype(np.uint32), color=rgb, cast_shadow=False,
                                                   receive_shadow=False)
-            self.geoms.append((obj.parentJoint, obj.placement.copy()))
+            self.geoms.append((mesh.parent_joint, mesh.placement))
             self.handles.append(handle)
 
     def update(self, q: np.ndarray) -> None:

@@ -1,0 +1,103 @@
+"""Dynamic simulation in zero gravity (MuJoCo, RK4): the joints are driven by servos, the base moves only as
+physics lets it.
+
+Every control period the controller's command `v` (computed on the state this simulation measured) becomes the
+servos' reference (`app.sim.servo`), and physics runs `dt / physics_dt` steps with the servo torques recomputed
+at each (a 1 kHz servo by default). What comes back is the measured state `(q, v)` in Pinocchio's conventions.
+
+Beside it runs the kinematic prediction: the same commands integrated by the controller's own model
+(`KinematicSimulation`, momentum-conserving), whose joints are the servo reference's points. The angle between the
+two base orientations is how far physics departs from what the controller believes.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from app.model.robot_model import RobotModel
+from app.sim.kinematic import KinematicSimulation
+from app.sim.mujoco_model import MujocoState, build_model
+from app.sim.servo import HermiteReference, JointServo, apparent_joint_inertia
+
+
+class DynamicSimulation:
+    def __init__(self, robot: RobotModel, physics_dt: float = 1e-3):
+        self.robot = robot
+        self.physics_dt = physics_dt
+        self.model = build_model(robot, physics_dt, meshes=False)
+        self.data = mujoco.MjData(self.model)
+        self.state = MujocoState(robot, self.model)
+        cfg = robot.config.dynamics
+        self._perm = np.concatenate([np.arange(6), self.state.qvel_joints])  # Pinocchio dof order -> MuJoCo dof
+        self._M = np.zeros((self.model.nv, self.model.nv))
+        self.servo = JointServo(self._joint_inertia(robot.q_d), cfg.servo_hz, cfg.damping_ratio, cfg.feedforward)
+        self.prediction = KinematicSimulation(robot)
+        self._pin_data = robot.model.createData()
+        self.reset(robot.q_d)
+
+    def _joint_inertia(self, q: np.ndarray) -> np.ndarray:
+        """Apparent joint inertia at `q`, rotor inertias included (MuJoCo's mass matrix)."""
+        self.state.to_mujoco(q, np.zeros(self.robot.nv), self.data.qpos, self.data.qvel)
+        mujoco.mj_forward(self.model, self.data)
+        return apparent_joint_inertia(self._mass_matrix())
+
+    def _mass_matrix(self) -> np.ndarray:
+        mujoco.mj_fullM(self.model, self.data, self._M)
+        p = self._perm
+        return self._M[np.ix_(p, p)]
+
+    def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> None:
+        """At `q` with velocity `v` (default rest); the prediction starts from the same state."""
+        v = np.zeros(self.robot.nv) if v is None else v
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        self.state.to_mujoco(q, v, d.qpos, d.qvel)
+        mujoco.mj_forward(self.model, d)
+        self.q, self.v = self.state.from_mujoco(d.qpos, d.qvel)
+        self.reference = HermiteReference(self.q[7:])
+        self.reference.v1 = v[6:].copy()
+        self.q_pred = self.q.copy()
+        self.time = 0.0
+
+    def step(self, q: np.ndarray, v_cmd: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """One control period under command `v_cmd`; `q` must be the state this simulation last returned (the
+        controller acts on what was measured). Returns the measured `(q, v)`."""
+        if not np.array_equal(q, self.q):
+            raise ValueError("the dynamic simulation steps from its own measured state")
+        self.q_pred, _ = self.prediction.step(self.q_pred, v_cmd.copy(), dt)
+        ref = self.reference
+        ref.next_period(v_cmd[6:], dt)
+        m, d = self.model, self.data
+        n_sub = max(1, round(dt / self.physics_dt))
+        qj, vj = self.state.qpos_joints, self.state.qvel_joints
+        tau = np.zeros(m.nv)
+        for i in range(n_sub):
+            q_ref, v_ref, a_ref = ref.at((i + 0.5) * self.physics_dt)
+            mujoco.mj_forward(m, d)
+            M = self._mass_matrix()
+            bias = d.qfrc_bias[self._perm]
+            tau[vj] = self.servo.torque(M, bias, d.qpos[qj], d.qvel[vj], q_ref, v_ref, a_ref)
+            d.qfrc_applied[:] = tau
+            mujoco.mj_step(m, d)
+        self.time += n_sub * self.physics_dt
+        self.q, self.v = self.state.from_mujoco(d.qpos, d.qvel)
+        return self.q, self.v
+
+    def integrated_momentum(self, q: np.ndarray, q_next: np.ndarray, dt: float) -> np.ndarray:
+        """The momentum [linear; angular] of the simulated state after the step (physics conserves it, up to the
+        integrator's error); the arguments are those of `KinematicSimulation.integrated_momentum`."""
+        return self.momentum()
+
+    def momentum(self) -> np.ndarray:
+        return pin.computeCentroidalMomentum(self.robot.model, self._pin_data, self.q, self.v).vector.copy()
+
+    def prediction_gap(self) -> float:
+        """Angle (rad) between the simulated base orientation and the kinematic prediction's."""
+        R = pin.Quaternion(self.q[3:7]).matrix()
+        R_pred = pin.Quaternion(self.q_pred[3:7]).matrix()
+        return float(np.linalg.norm(pin.log3(R.T @ R_pred)))
+
+    def com(self, q: np.ndarray) -> np.ndarray:
+        return pin.centerOfMass(self.robot.model, self._pin_data, q).copy()

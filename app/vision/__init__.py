@@ -1,0 +1,1 @@
+"""Perception: image features measured on camera images."""
