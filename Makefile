@@ -29,6 +29,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/orbit-teleop bench
 	$(BIN)/orbit-teleop bench --loop
+	$(BIN)/orbit-teleop bench --dynamics
 
 # Refit the capsule model of a robot: make capsules ROBOT=g1 (review the diff, then commit it).
 ROBOT ?= g1

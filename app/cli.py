@@ -75,6 +75,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.dynamics:
+        from app.bench_dynamics import run_dynamics_benchmark
+        from app.config.fields import check_float
+        from app.config.robot import load_robot_config
+
+        load_robot_config(args.robot)
+        seconds = check_float("--seconds", args.seconds, minimum=1.0, maximum=600.0)
+        report = run_dynamics_benchmark(seconds=seconds, robot=args.robot)
+        if args.json:
+            print(json.dumps(report, indent=2))
+        return 0
     if args.loop:
         from app.bench_loop import run_loop_benchmark
         from app.config.fields import check_float
@@ -267,7 +278,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--backends", nargs="*", default=None, help="QP back-ends to time (default: all installed)")
     bench.add_argument("--loop", action="store_true",
                        help="time the server loop's period instead (100 and 500 Hz, without and with a browser)")
-    bench.add_argument("--seconds", type=float, default=10.0, help="with --loop: measured seconds per run")
+    bench.add_argument("--dynamics", action="store_true",
+                       help="time the dynamic simulation and the rendered camera instead (frames/s, x real time)")
+    bench.add_argument("--seconds", type=float, default=10.0,
+                       help="with --loop or --dynamics: simulated seconds per run")
     bench.add_argument("--no-browser", action="store_true", help="with --loop: skip the runs with a browser")
     bench.set_defaults(func=_cmd_bench)
 

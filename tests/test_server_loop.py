@@ -313,3 +313,28 @@ def test_sigterm_stops_serve_and_its_processes(tmp_path):
 
     (recording,) = tmp_path.glob("session-*.mcap")
     assert read_recording(recording).complete, "the recording was closed on SIGTERM"
+
+
+def test_dynamic_simulation_and_rendered_camera_in_the_loop_process(tmp_path):
+    """MuJoCo (physics and the EGL renderer) inside the spawned loop process, chosen at run time, and a recorded
+    dynamic session that replays identically."""
+    from app.record.mcap_file import read_recording
+    from app.record.verify import verify
+
+    path = tmp_path / "dynamic.mcap"
+    with LoopProcess(LoopSpec(robot="g1", speed=5.0, record_path=str(path))) as lp:
+        assert lp.request(cmd.SetSimulation("dynamic"), timeout=60).ok
+        assert lp.request(cmd.SetFeatureSource("rendered"), timeout=60).ok
+        assert lp.request(cmd.SetOrientationTarget((0.0, 0.0, 10 * DEG))).ok
+        assert lp.request(cmd.Start()).ok
+        s = lp.wait_for(lambda s: s.t > 1.0, timeout=60)
+        assert s.sim == "dynamic" and s.q_pred is not None and s.prediction_gap < np.radians(0.05)
+        assert s.feature_source == "rendered" and s.camera_frame > 10
+        s = lp.wait_for(lambda s: s.camera_image is not None, timeout=10)
+        assert s.camera_image[:2] == b"\xff\xd8"
+        assert lp.request(cmd.Stop()).ok
+        lp.wait_for(lambda s: s.run_state == "paused", timeout=60)
+    rec = read_recording(path)
+    assert rec.complete and rec.steps[-1].sim == "dynamic"
+    result = verify(rec)
+    assert result.identical, result.describe()

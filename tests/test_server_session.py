@@ -8,6 +8,7 @@ import pinocchio as pin
 import pytest
 
 from app.config.errors import ConfigError
+from app.config.scenario import Occlusion
 from app.server import commands as cmd
 from app.server.session import TeleopSession, default_scenario
 from app.ui.camera_view import clamp_to_image, pattern_edit
@@ -137,3 +138,39 @@ def test_number_entry_helpers():
     for garbage in ("nan", "n", "inf", "1x", "--1", "1e5e"):
         assert not NUMBER_PREFIX.match(garbage), garbage
     assert _text(-0.00001, 4) == "0" and _text(30.0, 4) == "30" and _text(0.125, 2) == "0.12"
+
+
+def test_dynamic_simulation_and_rendered_camera_switched_in_a_session(g1):
+    """The Simulation and Features choices of the UI: physics steps the robot, the prediction runs beside it,
+    the rendered frame reaches the snapshot, an occluded marker holds the robot and says which."""
+    session = TeleopSession(default_scenario("g1"), robot=g1)
+    with pytest.raises(ConfigError, match="Simulation"):
+        session.apply(cmd.SetSimulation("quantum"))
+    assert session.apply(cmd.SetSimulation("dynamic")) == "simulation dynamic"
+    session.apply(cmd.SetOrientationTarget((0.0, 0.0, 20 * DEG)))
+    session.apply(cmd.Start())
+    run(session, 150)
+    snap = session.snapshot()
+    assert snap.sim == "dynamic" and snap.q_pred is not None
+    assert 0.0 < snap.prediction_gap < np.radians(0.05)
+    assert snap.orientation_error < np.radians(20.0) - 0.1  # it turned, by physics
+    with pytest.raises(ConfigError, match="stop the robot"):
+        session.apply(cmd.SetSimulation("kinematic"))
+    record = session.step_record()
+    assert record.sim == "dynamic" and record.q_pred is not None
+
+    session.apply(cmd.Reset())
+    assert session.apply(cmd.SetFeatureSource("rendered")) == "features rendered"
+    session.apply(cmd.SetMode("visual_servoing"))
+    snap = session.snapshot()
+    assert snap.feature_source == "rendered" and snap.camera_image[:2] == b"\xff\xd8"  # a JPEG frame
+    assert snap.camera_message == ""
+    np.testing.assert_allclose(session.features.s, session.world.features(session.q).s, atol=0.3 / g1.camera.fy)
+    session.camera.occlusions = (Occlusion(marker=1, from_s=0.0, to_s=100.0),)  # green, from now on
+    session.camera.reset()
+    session.apply(cmd.SetFeatureTarget(session.s_goal + np.array([0.02, 0.0])))
+    session.apply(cmd.Start())
+    run(session, 30)
+    snap = session.snapshot()
+    assert "green" in snap.camera_message and "holding" in snap.qp_status
+    assert np.max(np.abs(snap.v[6:])) < session.limits.rest_speed  # measured: the servos hold it still

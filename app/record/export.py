@@ -29,6 +29,8 @@ def time_series(rec: Recording) -> dict[str, np.ndarray]:
         "run_state": np.array([s.run_state for s in steps]),
         "mode": np.array([s.mode for s in steps]),
         "q": np.array([np.asarray(s.q, dtype=float) for s in steps]),
+        "prediction_gap_deg": np.array([np.degrees(s.prediction_gap) if s.sim == "dynamic" else np.nan
+                                        for s in steps]),
     }
     return out
 

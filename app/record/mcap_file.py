@@ -47,6 +47,8 @@ STEP_SCHEMA = {
         "active_pairs": {"type": "array", "items": {"type": "string"}},
         "goal_rpy": {"type": ["array", "null"]}, "target_rpy": {"type": ["array", "null"]},
         "s": _POINTS, "s_goal": _POINTS, "s_cmd": _POINTS,
+        "sim": {"type": "string"}, "prediction_gap": {"type": "number"}, "q_pred": {"type": ["array", "null"]},
+        "camera_message": {"type": "string"},
     },
 }
 COMMAND_SCHEMA = {

@@ -31,6 +31,10 @@ class StepRecord:
     s: list[list[float]] | None = None  # current image points (normalized)
     s_goal: list[list[float]] | None = None
     s_cmd: list[list[float]] | None = None
+    sim: str = "kinematic"
+    prediction_gap: float = 0.0  # rad, dynamic simulation's base to the kinematic prediction's
+    q_pred: list[float] | None = None  # the kinematic prediction (dynamic simulation only)
+    camera_message: str = ""  # lost markers of the rendered camera
 
     def to_json(self) -> dict:
         """Arrays (the loop hands over numpy copies: cheaper to pickle across the queue) become lists here, in
@@ -46,9 +50,10 @@ class StepRecord:
                 d[key] = None  # JSON has no inf; None reads back as inf
         return d
 
-    _ARRAYS = ("q", "v", "goal_rpy", "target_rpy", "s", "s_goal", "s_cmd")
+    _ARRAYS = ("q", "v", "goal_rpy", "target_rpy", "s", "s_goal", "s_cmd", "q_pred")
     _SCALARS = ("step", "t", "mode", "run_state", "qp_status", "orientation_error", "feature_error", "momentum_norm",
-                "momentum_residual", "min_distance", "step_ms", "relaxed", "active_pairs")
+                "momentum_residual", "min_distance", "step_ms", "relaxed", "active_pairs", "sim", "prediction_gap",
+                "camera_message")
 
     def pack(self) -> tuple:
         """A compact form for the queue to the recorder: the arrays in one float64 buffer (pickling a dataclass

@@ -229,6 +229,9 @@ class ScenarioRunner:
             active_pairs=self.controller.active_pairs(),
             goal_rpy=None if vs else pin.rpy.matrixToRpy(self.target).tolist(),
             s=features.s.tolist() if vs else None, s_goal=np.asarray(self.target).tolist() if vs else None,
+            sim=self.scenario.sim, camera_message=self.camera.message,
+            prediction_gap=self.sim.prediction_gap() if self.scenario.sim == "dynamic" else 0.0,
+            q_pred=self.sim.q_pred.tolist() if self.scenario.sim == "dynamic" else None,
         )
 
     def _error(self, q: np.ndarray, features: FeatureMeasurement | None) -> float:

@@ -47,6 +47,16 @@ class SetController:
 
 
 @dataclass(frozen=True)
+class SetSimulation:
+    name: str  # "kinematic" or "dynamic"
+
+
+@dataclass(frozen=True)
+class SetFeatureSource:
+    name: str  # "projected" or "rendered"
+
+
+@dataclass(frozen=True)
 class SetOrientationTarget:
     """Desired base orientation in the world, as roll, pitch, yaw (rad): `R = rpyToMatrix(rpy)`."""
 

@@ -26,7 +26,7 @@ import pinocchio as pin
 from app.config.controller import CONTROLLERS, check_mode
 from app.config.errors import ConfigError
 from app.config.fields import check_float
-from app.config.scenario import Scenario, load_scenario
+from app.config.scenario import FEATURE_SOURCES, SIMULATIONS, Scenario, load_scenario
 from app.control.factory import make_controller
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
@@ -34,7 +34,7 @@ from app.record.records import StepRecord
 from app.runner.run import check_features_in_image, resolve_target
 from app.server import commands as cmd
 from app.server.snapshot import CapsuleView, Snapshot
-from app.sim.kinematic import KinematicSimulation
+from app.sim.factory import make_feature_source, make_simulation
 from app.sim.world import BoardWorld
 
 MODE_LABELS = {"base_orientation": "Base orientation", "visual_servoing": "Visual servoing"}
@@ -61,7 +61,8 @@ class TeleopSession:
         self.capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
         self._view_capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
         self._view_data = self.robot.model.createData()
-        self.sim = KinematicSimulation(self.robot)
+        self.sim = None
+        self.camera = None
         self.limits = limits or TargetLimits()
         self.operator = ""  # the client holding control ("" : nobody; local commands are always obeyed)
         self.recording = ""  # the file being recorded (the loop's recorder sets it), shown in snapshots
@@ -80,6 +81,12 @@ class TeleopSession:
             raise ConfigError("controller", "the PlaCo baseline only runs the base-orientation mode", scenario.source)
         controller = make_controller(scenario.controller, self.robot, self.capsules, scenario.settings,
                                      scenario.mode)
+        if self.camera is not None:
+            self.camera.close()
+        self.sim = make_simulation(scenario.sim, self.robot, scenario.physics_dt)
+        self.sim_name = scenario.sim
+        self.camera = make_feature_source(scenario.features, self.robot, world, scenario)
+        self.feature_source = scenario.features
         self.scenario = scenario
         self.settings = scenario.settings
         self.world = world
@@ -107,7 +114,11 @@ class TeleopSession:
         self.steps = 0
         self.run_state = "paused"
         self._pending_steps = 0
-        self.features = self.world.features(self.q)
+        self.sim.reset(self.q)
+        self.camera.reset()
+        self.features = self.camera.measure(self.q, self.t)
+        self._image_frame = -1
+        self._image = None
         self._errors: deque[tuple[float, float]] = deque()
         self.controller.reset(self.q, self.features if self.mode == "visual_servoing" else None)
         self._seed_targets()
@@ -223,6 +234,34 @@ class TeleopSession:
         self.s_cmd = self.features.s.copy()
         return f"controller {c.name}"
 
+    def _on_SetSimulation(self, c: cmd.SetSimulation) -> str:
+        if c.name not in SIMULATIONS:
+            raise ConfigError("Simulation", f"unknown simulation {c.name!r} (known: {', '.join(SIMULATIONS)})")
+        if c.name == self.sim_name:
+            return f"simulation {c.name}"
+        if not self.at_rest():
+            raise ConfigError("Simulation", "stop the robot before switching simulations")
+        self.sim = make_simulation(c.name, self.robot, self.scenario.physics_dt)
+        self.sim.reset(self.q)
+        self.sim_name = c.name
+        self.v = np.zeros_like(self.v)
+        self.controller.reset(self.q, self.features if self.mode == "visual_servoing" else None)
+        self.R_cmd = self.base_rotation().copy()
+        self.s_cmd = self.features.s.copy()
+        return f"simulation {c.name}"
+
+    def _on_SetFeatureSource(self, c: cmd.SetFeatureSource) -> str:
+        if c.name not in FEATURE_SOURCES:
+            raise ConfigError("Features", f"unknown feature source {c.name!r} (known: {', '.join(FEATURE_SOURCES)})")
+        if c.name == self.feature_source:
+            return f"features {c.name}"
+        self.camera.close()
+        self.camera = make_feature_source(c.name, self.robot, self.world, self.scenario)
+        self.camera.reset()
+        self.feature_source = c.name
+        self.features = self.camera.measure(self.q, self.t)
+        return f"features {c.name}"
+
     def _on_SetOrientationTarget(self, c: cmd.SetOrientationTarget) -> str:
         rpy = cmd.as_finite("Target roll/pitch/yaw", c.rpy, (3,))
         if np.any(np.abs(rpy) > 2 * np.pi):
@@ -289,7 +328,7 @@ class TeleopSession:
         self.q, self.v = q_next, v_real
         self.t += dt
         self.steps += 1
-        self.features = self.world.features(self.q)
+        self.features = self.camera.measure(self.q, self.t)
         self.last = res
         self._errors_now = (self.orientation_error(), self.feature_error())
         self._watch_stall()
@@ -371,7 +410,9 @@ class TeleopSession:
             step_ms=0.0 if res is None else 1e3 * sum(res.timing.values()),
             relaxed=[] if res is None else list(res.relaxed), active_pairs=self.controller.active_pairs(),
             goal_rpy=pin.rpy.matrixToRpy(self.R_goal), target_rpy=pin.rpy.matrixToRpy(self.R_cmd),
-            s=self.features.s.copy(), s_goal=self.s_goal.copy(), s_cmd=self.s_cmd.copy(),
+            s=self.features.s.copy(), s_goal=self.s_goal.copy(), s_cmd=self.s_cmd.copy(), sim=self.sim_name,
+            prediction_gap=self.sim.prediction_gap() if self.sim_name == "dynamic" else 0.0,
+            q_pred=self.sim.q_pred.copy() if self.sim_name == "dynamic" else None, camera_message=self.camera.message,
         )
 
     def capsule_view(self) -> CapsuleView:
@@ -407,7 +448,8 @@ class TeleopSession:
             momentum_norm=float(np.linalg.norm(self.h)),
             momentum_residual=0.0 if res is None else res.momentum_residual,
             min_distance=float("inf") if res is None else res.min_distance,
-            qp_status=status if not vs or res is None or res.features_visible else "features lost: holding",
+            qp_status=status if not vs or res is None or res.features_visible else
+            f"features lost, holding: {self.camera.message or 'not all in view'}",
             relaxed=() if res is None else res.relaxed,
             active=active,
             stalled=self.stalled,
@@ -417,8 +459,30 @@ class TeleopSession:
             operator=self.operator,
             recording=self.recording,
             board=self.world.corners.copy(),
+            sim=self.sim_name,
+            feature_source=self.feature_source,
+            q_pred=self.sim.q_pred.copy() if self.sim_name == "dynamic" else None,
+            prediction_gap=self.sim.prediction_gap() if self.sim_name == "dynamic" else 0.0,
+            camera_image=self._camera_jpeg() if detail else None,
+            camera_frame=self.camera.frames,
+            camera_message=self.camera.message,
             capsules=self.capsule_view() if detail else None,
         )
+
+    def _camera_jpeg(self) -> bytes | None:
+        """The last rendered frame, encoded once per frame (the loop publishes more often than the camera runs)."""
+        if self.camera.image is None:
+            return None
+        if self._image_frame != self.camera.frames:
+            import io
+
+            from PIL import Image
+
+            buf = io.BytesIO()
+            Image.fromarray(self.camera.image).save(buf, format="JPEG", quality=85)
+            self._image = buf.getvalue()
+            self._image_frame = self.camera.frames
+        return self._image
 
 
 def _first(names: list[str], n: int = 4) -> str:

@@ -85,6 +85,13 @@ class Snapshot:
     operator: str  # the client holding control, "" if none
     recording: str  # the file being recorded, "" if none
     board: np.ndarray
+    sim: str = "kinematic"
+    feature_source: str = "projected"
+    q_pred: np.ndarray | None = None  # the kinematic prediction of the dynamic simulation
+    prediction_gap: float = 0.0  # rad, simulated base orientation to the prediction's
+    camera_image: bytes | None = None  # the last rendered frame, JPEG
+    camera_frame: int = 0  # frames rendered so far: the image changed when this did
+    camera_message: str = ""  # lost markers
     capsules: CapsuleView | None = None
     timing: LoopTiming = field(default_factory=LoopTiming)
     seq: int = 0  # incremented by the loop at every publication

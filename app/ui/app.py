@@ -7,6 +7,7 @@ plots at `plot_hz`) and viser's own callback threads. A slow browser slows this 
 
 from __future__ import annotations
 
+import io
 import threading
 import time
 from collections import deque
@@ -15,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import viser
+from PIL import Image
 
 from app.config.robot import ROBOT_MODELS_DIR
 from app.model.frames import rotation_from_wxyz, wxyz_from_rotation
@@ -58,15 +60,16 @@ class History:
             else:
                 return
         feature_error = s.feature_error if s.mode == "visual_servoing" else np.nan  # no image goal otherwise
+        gap = np.degrees(s.prediction_gap) if s.sim == "dynamic" else np.nan
         self.rows.append((s.t, feature_error, np.degrees(s.orientation_error), s.momentum_norm,
-                          s.min_distance * 1e3 if np.isfinite(s.min_distance) else np.nan))
+                          s.min_distance * 1e3 if np.isfinite(s.min_distance) else np.nan, gap))
         while self.rows and self.rows[0][0] < s.t - self.window_s:
             self.rows.popleft()
 
     def arrays(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        a = np.array(self.rows) if self.rows else np.zeros((0, 5))
+        a = np.array(self.rows) if self.rows else np.zeros((0, 6))
         return a[:, 0], {"feature_error": a[:, 1], "orientation_error_deg": a[:, 2], "momentum": a[:, 3],
-                         "min_distance_mm": a[:, 4]}
+                         "min_distance_mm": a[:, 4], "prediction_gap_deg": a[:, 5]}
 
 
 class TeleopApp:
@@ -93,6 +96,9 @@ class TeleopApp:
         self.goal_frame = add_goal_frame(self.server)
         scene.add_label("/goal/label", "target", position=(0.0, 0.0, 0.38))
         self.base_frame = scene.add_frame("/base", axes_length=0.2, axes_radius=0.012, origin_radius=0.0)
+        self.prediction_frame = scene.add_frame("/prediction", axes_length=0.3, axes_radius=0.005,
+                                                origin_radius=0.0, visible=False)
+        scene.add_label("/prediction/label", "kinematic prediction", position=(0.0, 0.0, 0.32))
         self.gizmo = scene.add_transform_controls("/gizmo", scale=0.45, disable_axes=True, disable_sliders=True,
                                                   depth_test=False)
         self.gizmo.on_update(self._gizmo_moved)
@@ -107,6 +113,7 @@ class TeleopApp:
         self._download_to: int | None = None
         self.finished_recordings: list[str] = []
         self._shown_goal_rpy = None
+        self._frame: tuple[int, Image.Image | None] = (-1, None)
         self._closed = threading.Event()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
@@ -124,6 +131,10 @@ class TeleopApp:
             self.robot_view.update(q)
             self.base_frame.position = q[:3]
             self.base_frame.wxyz = wxyz_from_rotation(base_R)
+            self.prediction_frame.visible = snap.q_pred is not None
+            if snap.q_pred is not None:
+                self.prediction_frame.position = q[:3]
+                self.prediction_frame.wxyz = wxyz_from_rotation(pin.Quaternion(snap.q_pred[3:7]).matrix())
             self.goal_frame.position = q[:3]
             self.goal_frame.wxyz = wxyz_from_rotation(goal_R)
             if not self._gizmo_dragging:
@@ -138,6 +149,15 @@ class TeleopApp:
                 self.camera_layer.show_goal(self.camera.to_pixels(snap.s_goal))
         if not np.array_equal(snap.board, self._board_corners()):
             self.board.vertices = snap.board.astype(np.float32)
+
+    def _rendered_frame(self, snap: Snapshot):
+        """The simulator's last camera frame (decoded once per frame), or None when features are projected."""
+        if snap.feature_source != "rendered":
+            self._frame = (-1, None)
+            return None
+        if snap.camera_image is not None and snap.camera_frame != self._frame[0]:
+            self._frame = (snap.camera_frame, Image.open(io.BytesIO(snap.camera_image)))
+        return self._frame[1]
 
     def _board_corners(self) -> np.ndarray:
         return np.asarray(self.board.vertices, dtype=float)
@@ -159,7 +179,8 @@ class TeleopApp:
                 now = time.perf_counter()
                 if snap is not None and now >= next_camera:
                     self.camera_layer.update_view(self.robot_view.camera_pose(snap.q), snap.s, snap.s_visible,
-                                                  snap.s_goal)
+                                                  snap.s_goal, self._rendered_frame(snap),
+                                                  "holding: " + snap.camera_message if snap.camera_message else "")
                     next_camera = now + 0.1
                 self._dispatch_replies()
                 self._deliver_recordings()

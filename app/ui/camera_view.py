@@ -20,14 +20,15 @@ from app.model.frames import wxyz_from_rotation
 
 
 def render_view(camera: CameraConfig, s: np.ndarray | None, visible: np.ndarray | None, s_goal: np.ndarray | None,
-                scale: int = 2) -> np.ndarray:
-    """RGB image (H x W x 3) of what the camera sees of the board, with the desired points over it."""
+                scale: int = 2, rendered: Image.Image | None = None, note: str = "") -> np.ndarray:
+    """RGB image (H x W x 3) of what the camera sees of the board, with the desired points over it: over the
+    simulator's rendered frame when there is one, else over the board drawn from the projected corners."""
     W, H = camera.width_px * scale, camera.height_px * scale
-    img = Image.new("RGB", (W, H), (28, 32, 40))
+    img = rendered.convert("RGB").resize((W, H)) if rendered is not None else Image.new("RGB", (W, H), (28, 32, 40))
     draw = ImageDraw.Draw(img)
     if s is not None:
         uv = camera.to_pixels(s) * scale
-        if visible is None or np.all(visible):
+        if rendered is None and (visible is None or np.all(visible)):
             draw.polygon([tuple(p) for p in uv], fill=(205, 205, 195), outline=(250, 250, 250))
         if s_goal is not None:
             goal = camera.to_pixels(s_goal) * scale
@@ -36,7 +37,7 @@ def render_view(camera: CameraConfig, s: np.ndarray | None, visible: np.ndarray 
         for p in uv:
             draw.ellipse([p[0] - 5, p[1] - 5, p[0] + 5, p[1] + 5], fill=(40, 190, 80))
         if visible is not None and not np.all(visible):
-            draw.text((8, 8), "features lost: holding", fill=(240, 80, 80))
+            draw.text((8, 8), note or "features lost: holding", fill=(240, 80, 80))
     if s_goal is not None:
         for g in camera.to_pixels(s_goal) * scale:
             draw.ellipse([g[0] - 8, g[1] - 8, g[0] + 8, g[1] + 8], outline=(230, 50, 50), width=3)
@@ -144,8 +145,8 @@ class CameraLayer:
         for m, p in zip(self.markers, self._local_from_px(self.goal_px), strict=True):
             m.position = p
 
-    def update_view(self, oMc, s, visible, s_goal) -> None:
-        image = render_view(self.camera, s, visible, s_goal)
+    def update_view(self, oMc, s, visible, s_goal, rendered: Image.Image | None = None, note: str = "") -> None:
+        image = render_view(self.camera, s, visible, s_goal, rendered=rendered, note=note)
         self.frustum.position = oMc.translation
         self.frustum.wxyz = wxyz_from_rotation(oMc.rotation)
         self.frustum.image = image

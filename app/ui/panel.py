@@ -17,14 +17,16 @@ import viser.uplot as uplot
 from app.server import commands as cmd
 from app.server.session import CONTROLLER_LABELS, MODE_LABELS
 from app.server.snapshot import Snapshot
+from app.sim.factory import FEATURE_LABELS, SIMULATION_LABELS
 
 EDIT_GRACE_S = 1.0  # a half-typed number ("-", "1e") may wait this long; a field being typed is not overwritten
 NUMBER_PREFIX = re.compile(r"^[+-]?(\d+\.?\d*|\.\d*)?([eE][+-]?\d*)?$")
 STATUS_FIELDS = ("Run state", "Recording", "Orientation error (deg)", "Feature error", "Momentum |h|",
-                 "Min distance (mm)", "QP status", "Step time (ms)", "Real-time factor", "Loop period p99 (ms)",
-                 "Simulation time (s)")
+                 "Min distance (mm)", "QP status", "Camera", "Dynamic vs prediction (deg)", "Step time (ms)",
+                 "Real-time factor", "Loop period p99 (ms)", "Simulation time (s)")
 PLOTS = (("feature_error", "Feature error |s - s_d|"), ("orientation_error_deg", "Orientation error (deg)"),
-         ("momentum", "Momentum |h|"), ("min_distance_mm", "Min capsule distance (mm)"))
+         ("momentum", "Momentum |h|"), ("min_distance_mm", "Min capsule distance (mm)"),
+         ("prediction_gap_deg", "Dynamic vs kinematic base (deg)"))
 
 
 def _inverse(labels: dict[str, str]) -> dict[str, str]:
@@ -41,7 +43,7 @@ class ClientPanel:
         self._shown_goal_px: np.ndarray | None = None
         self._shown_gains: dict[str, float] = {}
         self._shown_speed: float | None = None
-        self._shown_choice: tuple[str, str] | None = None
+        self._shown_choice: tuple[str, ...] | None = None
         self._edited_at: dict[str, float] = {}
         self._incomplete: dict[str, tuple[float, object]] = {}
         self.force_sync = True
@@ -69,6 +71,14 @@ class ClientPanel:
                                            initial_value=CONTROLLER_LABELS["hierarchy"])
         self.controller.on_update(lambda e: self._user(e) and send(
             cmd.SetController(_inverse(CONTROLLER_LABELS)[self.controller.value]), client))
+        self.simulation = gui.add_dropdown("Simulation", tuple(SIMULATION_LABELS.values()),
+                                           initial_value=SIMULATION_LABELS["kinematic"])
+        self.simulation.on_update(lambda e: self._user(e) and send(
+            cmd.SetSimulation(_inverse(SIMULATION_LABELS)[self.simulation.value]), client))
+        self.feature_source = gui.add_dropdown("Features", tuple(FEATURE_LABELS.values()),
+                                               initial_value=FEATURE_LABELS["projected"])
+        self.feature_source.on_update(lambda e: self._user(e) and send(
+            cmd.SetFeatureSource(_inverse(FEATURE_LABELS)[self.feature_source.value]), client))
 
         with gui.add_folder("Status"):
             self.status = {name: gui.add_text(name, "", disabled=True) for name in STATUS_FIELDS}
@@ -105,7 +115,8 @@ class ClientPanel:
                 self.plots[key] = gui.add_uplot(
                     (np.zeros(1), np.zeros(1)), (uplot.Series(label="t (s)"), uplot.Series(label=title, stroke="red")),
                     title=title, scales={"x": uplot.Scale(time=False), "y": uplot.Scale(auto=True)}, aspect=2.0)
-        self.inputs = [*self.buttons.values(), self.record, self.stop_record, self.mode, self.controller, *self.rpy,
+        self.inputs = [*self.buttons.values(), self.record, self.stop_record, self.mode, self.controller,
+                       self.simulation, self.feature_source, *self.rpy,
                        *[h for pair in self.points for h in pair], *self.gains.values(), self.speed, self.preset,
                        self.load, self.show_capsules]  # the scene is shared: only the operator hides the capsules
         self._read_only: bool | None = None
@@ -200,10 +211,13 @@ class ClientPanel:
         self.stop_record.visible = bool(snap.recording)
         # Set only when the loop's value changes (or a refusal asks): a choice the browser just made must not be
         # overwritten before its callback has read it.
-        if self.force_sync or (snap.mode, snap.controller) != self._shown_choice:
+        choice = (snap.mode, snap.controller, snap.sim, snap.feature_source)
+        if self.force_sync or choice != self._shown_choice:
             self.mode.value = MODE_LABELS[snap.mode]
             self.controller.value = CONTROLLER_LABELS[snap.controller]
-            self._shown_choice = (snap.mode, snap.controller)
+            self.simulation.value = SIMULATION_LABELS[snap.sim]
+            self.feature_source.value = FEATURE_LABELS[snap.feature_source]
+            self._shown_choice = choice
         goal_deg = np.degrees(snap.goal_rpy)
         changed = self._shown_goal_rpy is None or np.max(np.abs(goal_deg - self._shown_goal_rpy)) > 1e-6
         if self.force_sync or (changed and not self._editing("rpy")):
@@ -238,6 +252,9 @@ class ClientPanel:
             "Momentum |h|": f"{snap.momentum_norm:.1e}",
             "Min distance (mm)": f"{snap.min_distance * 1e3:.1f}" if np.isfinite(snap.min_distance) else "-",
             "QP status": qp,
+            "Camera": (snap.camera_message or "all 4 markers found") if snap.feature_source == "rendered"
+            else "projected (no image)",
+            "Dynamic vs prediction (deg)": f"{np.degrees(snap.prediction_gap):.4f}" if snap.sim == "dynamic" else "-",
             "Step time (ms)": f"{snap.step_ms:.2f}",
             "Real-time factor": f"{snap.timing.real_time_factor:.2f}" if snap.run_state != "paused" else "paused",
             "Loop period p99 (ms)": f"{snap.timing.period_ms_p99:.2f}",

@@ -136,7 +136,8 @@ class ReplayApp:
     def _plot_all(self) -> None:
         ts = self.series
         data = {"feature_error": ts["feature_error"], "orientation_error_deg": ts["orientation_error_deg"],
-                "momentum": ts["momentum_norm"], "min_distance_mm": ts["min_distance_mm"]}
+                "momentum": ts["momentum_norm"], "min_distance_mm": ts["min_distance_mm"],
+                "prediction_gap_deg": ts["prediction_gap_deg"]}
         for key, handle in self.plots.items():
             handle.data = (self.t, np.where(np.isfinite(data[key]), data[key], np.nan))
 
