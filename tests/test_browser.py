@@ -265,6 +265,26 @@ def test_record_a_session_download_it_and_replay_it_identically(app, page):
     assert result.identical, result.describe()
 
 
+def test_dynamic_simulation_and_rendered_camera_chosen_from_the_page(app, page):
+    take_control(app, page)
+    page.get_by_role("button", name="Stop").click()
+    wait_until(lambda: app.loop.latest().run_state == "paused", timeout=60, what="at rest")
+    for label, option, attribute, value in (("Simulation", "Dynamic", "sim", "dynamic"),
+                                            ("Features", "Rendered", "feature_source", "rendered")):
+        field(page, label).click()
+        page.get_by_role("option", name=option).click()
+        wait_until(lambda a=attribute, v=value: getattr(app.loop.latest(), a) == v, timeout=60, what=option)
+    wait_status(page, "Camera", lambda v: v == "all 4 markers found", timeout=20)
+    field(page, "Target yaw (deg)").fill("10")
+    page.get_by_role("button", name="Start").click()
+    wait_status(page, "Orientation error (deg)", lambda v: float(v) < 1.0, timeout=60)
+    gap = wait_status(page, "Dynamic vs prediction (deg)", lambda v: v != "-", timeout=10)
+    assert 0.0 <= float(gap) < 0.05
+    s = app.loop.latest()
+    assert s.sim == "dynamic" and s.q_pred is not None and s.camera_frame > 0
+    page.screenshot(path=str(ARTIFACTS / "07_dynamic_rendered.png"))
+
+
 def test_replay_a_recording_in_the_browser(browser, tmp_path):
     from app.cli import main
     from app.record.mcap_file import read_recording

@@ -19,6 +19,8 @@ TASK_BOUNDS = {
     "g1_pitch_90": ("final_orientation_error_deg", 0.5),
     "g1_roll_90": ("final_orientation_error_deg", 0.5),
     "g1_vs_pan25_tilt10": ("final_feature_error", 1e-3),
+    "g1_vs_pan25_tilt10_rendered": ("final_feature_error", 2e-3),  # measured on the images; dynamic simulation
+    "g1_vs_rendered_occlusion": ("final_feature_error", 2e-3),
 }
 
 
@@ -43,6 +45,14 @@ def test_shipped_scenario_meets_its_bounds(name, g1):
     if name in TASK_BOUNDS:
         key, bound = TASK_BOUNDS[name]
         assert s[key] < bound, f"{key} = {s[key]}"
+    if name == "g1_vs_pan25_tilt10_rendered":
+        assert s["dynamic_linear_momentum_drift"] < 1e-6 and s["dynamic_angular_momentum_drift"] < 1e-6
+        assert s["camera_frames"] == pytest.approx(15 * scenario.duration_s, abs=2) and s["features_lost_steps"] == 0
+    if name == "g1_vs_rendered_occlusion":
+        assert s["features_lost"] == ["lost markers: green not found"]
+        assert s["features_lost_steps"] == pytest.approx(300, abs=10)  # 3 s at 100 Hz, to a camera frame
+    if name in TASK_BOUNDS:
+        pass
     elif name == "g1_vs_optical_axis_90":
         assert s["final_feature_error"] <= 0.5 * s["initial_feature_error"]
     else:

@@ -21,6 +21,9 @@ from app.sim.kinematic import KinematicSimulation
 from app.sim.mujoco_model import MujocoState, build_model
 from app.sim.servo import HermiteReference, JointServo, apparent_joint_inertia
 
+_DIVERGED = (int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQVEL),
+             int(mujoco.mjtWarning.mjWARN_BADQPOS))
+
 
 class DynamicSimulation:
     def __init__(self, robot: RobotModel, physics_dt: float = 1e-3):
@@ -66,9 +69,15 @@ class DynamicSimulation:
         controller acts on what was measured). Returns the measured `(q, v)`."""
         if not np.array_equal(q, self.q):
             raise ValueError("the dynamic simulation steps from its own measured state")
-        self.q_pred, _ = self.prediction.step(self.q_pred, v_cmd.copy(), dt)
         ref = self.reference
-        ref.next_period(v_cmd[6:], dt)
+        lim = self.robot.limits
+        # The controller bounds each joint from where it was measured; the reference runs a tracking error ahead
+        # of that, so near a limit its next point is kept inside the range (as a servo would refuse to go on).
+        q1 = np.clip(ref.q1 + v_cmd[6:] * dt, np.minimum(lim.q_lower, ref.q1), np.maximum(lim.q_upper, ref.q1))
+        v = v_cmd.copy()
+        v[6:] = (q1 - ref.q1) / dt
+        self.q_pred, _ = self.prediction.step(self.q_pred, v.copy(), dt)
+        ref.next_period(v[6:], dt)
         m, d = self.model, self.data
         n_sub = max(1, round(dt / self.physics_dt))
         qj, vj = self.state.qpos_joints, self.state.qvel_joints
@@ -82,6 +91,10 @@ class DynamicSimulation:
             d.qfrc_applied[:] = tau
             mujoco.mj_step(m, d)
         self.time += n_sub * self.physics_dt
+        bad = sum(d.warning[w].number for w in _DIVERGED)
+        if bad:
+            raise RuntimeError(f"the dynamic simulation diverged at t = {self.time:.3f} s (MuJoCo reset it): the servo "
+                               f"gains are too stiff for physics_dt = {self.physics_dt} s")
         self.q, self.v = self.state.from_mujoco(d.qpos, d.qvel)
         return self.q, self.v
 

@@ -98,7 +98,7 @@ class TeleopApp:
         self.base_frame = scene.add_frame("/base", axes_length=0.2, axes_radius=0.012, origin_radius=0.0)
         self.prediction_frame = scene.add_frame("/prediction", axes_length=0.3, axes_radius=0.005,
                                                 origin_radius=0.0, visible=False)
-        scene.add_label("/prediction/label", "kinematic prediction", position=(0.0, 0.0, 0.32))
+        scene.add_label("/prediction/label", "kinematic prediction", position=(0.32, 0.0, 0.0))
         self.gizmo = scene.add_transform_controls("/gizmo", scale=0.45, disable_axes=True, disable_sliders=True,
                                                   depth_test=False)
         self.gizmo.on_update(self._gizmo_moved)
