@@ -1,6 +1,8 @@
 # Orbit Teleop in a container, installed exactly as the README does (make + the pinned lock file).
 FROM python:3.11-slim-bookworm
-RUN apt-get update && apt-get install -y --no-install-recommends make && rm -rf /var/lib/apt/lists/*
+# make for the install; Mesa EGL (llvmpipe) for the rendered head camera of the dynamic simulation.
+RUN apt-get update && apt-get install -y --no-install-recommends make libegl1 libegl-mesa0 libgl1-mesa-dri \
+    && rm -rf /var/lib/apt/lists/*
 WORKDIR /opt/orbit-teleop
 COPY . .
 RUN make .venv/.installed
