@@ -1,7 +1,8 @@
 """A teleoperation session: one robot in its world, a controller and the simulation, stepped on demand.
 
 The session owns every piece of state the server carries between control steps (the configuration, the run
-state, the operator's goals and the rate-limited targets the controller is given). It has no clock, no thread
+state, the operator's goals and the rate-limited targets the controller is given, the simulation in use,
+kinematic or dynamic, and the camera the features come from, projected or rendered). It has no clock, no thread
 and no UI: the loop (`app.server.loop`) steps it at a fixed rate and applies commands between steps, and tests
 drive it directly.
 
