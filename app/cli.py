@@ -74,6 +74,34 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_gaits(args: argparse.Namespace) -> int:
+    from app.gaits.library import library_path, markdown_table, table_rows, write_library
+    from app.gaits.optimize import GaitSearch, optimize_gait
+    from app.model.robot_model import RobotModel
+
+    robot = RobotModel.load(args.robot)
+    joints = robot.config.gait_joints
+    if not joints:
+        raise ConfigError("gaits.joints", f"{args.robot}'s robot.toml names no joints for its gaits")
+    for j in joints:
+        if j not in robot.joint_names:
+            raise ConfigError("gaits.joints", f"no joint named {j!r} in {args.robot}")
+    search = GaitSearch(joints=joints, period=robot.config.gait_period, seeds=args.seeds,
+                        max_iterations=args.iterations, d_s=args.d_s)
+    gaits = []
+    for axis in range(3):
+        for direction in (1, -1):
+            gaits.append(optimize_gait(robot, axis, direction, search,
+                                       log=lambda m: print(m, file=sys.stderr, flush=True)))
+    print(markdown_table(table_rows(gaits, robot)))
+    if not args.dry_run:
+        path = library_path(robot)
+        write_library(path, robot, gaits, f"orbit-teleop gaits {args.robot} --seeds {args.seeds} --iterations "
+                                          f"{args.iterations} --d-s {args.d_s}")
+        print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.dynamics:
         from app.bench_dynamics import run_dynamics_benchmark
@@ -318,6 +346,15 @@ def build_parser() -> argparse.ArgumentParser:
     rec = sub.add_parser("recover", help="rewrite a recording cut short (killed writer) with its index")
     rec.add_argument("file", metavar="FILE")
     rec.set_defaults(func=_cmd_recover)
+
+    gaits = sub.add_parser("gaits", help="find the robot's cyclic gaits (one per body axis and direction) and write "
+                                         "robot_models/ROBOT/gaits.toml with its table")
+    gaits.add_argument("robot")
+    gaits.add_argument("--seeds", type=int, default=2, help="local searches per gait (the best is kept)")
+    gaits.add_argument("--iterations", type=int, default=150, help="SLSQP iterations per search")
+    gaits.add_argument("--d-s", type=float, default=0.03, help="safety distance every capsule pair keeps (m)")
+    gaits.add_argument("--dry-run", action="store_true", help="print the table, write nothing")
+    gaits.set_defaults(func=_cmd_gaits)
 
     sub.add_parser("capsules", help="fit capsules to a robot's meshes and propose collision pairs "
                    "(orbit-teleop capsules --help)")

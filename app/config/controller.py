@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from app.config.errors import ConfigError
 
-MODES = ("base_orientation", "visual_servoing")
+MODES = ("base_orientation", "visual_servoing", "reorient")
 CONTROLLERS = ("hierarchy", "placo")
 
 
@@ -27,6 +27,11 @@ class ControllerSettings:
     xi: float = 0.5
     brake_fraction: float = 0.25  # share of a pair's joint-acceleration capability its damper may claim
     solver: str = "daqp"
+
+
+def is_orientation(mode: str) -> bool:
+    """The modes whose target is a base orientation."""
+    return mode in ("base_orientation", "reorient")
 
 
 def check_mode(mode: str) -> str:

@@ -139,6 +139,8 @@ class RobotConfig:
     pairs: tuple[tuple[str, str], ...] = ()
     adjacent_pairs: tuple[tuple[str, str], ...] = field(default=())  # pairs that touch by construction
     dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
+    gait_joints: tuple[str, ...] = ()  # the joints `orbit-teleop gaits` may move
+    gait_period: float = 1.26  # s, the period the gait search runs at
 
     def capsule_names(self) -> list[str]:
         return [c.name for c in self.capsules]
@@ -207,6 +209,13 @@ def load_robot_config(name_or_dir: str | Path, models_dir: Path = ROBOT_MODELS_D
     )
     dyn.finish()
 
+    gt = t.table("gaits", {})
+    gait_joints = gt.raw("joints", [])
+    if not isinstance(gait_joints, list) or not all(isinstance(j, str) for j in gait_joints):
+        raise gt.error("joints", "expected an array of joint names")
+    gait_period = gt.float("period_s", 1.26, positive=True, maximum=10.0)
+    gt.finish()
+
     locked = t.raw("locked_joints", [])
     if not isinstance(locked, list) or not all(isinstance(j, str) for j in locked):
         raise t.error("locked_joints", "expected an array of joint names")
@@ -230,6 +239,8 @@ def load_robot_config(name_or_dir: str | Path, models_dir: Path = ROBOT_MODELS_D
         pairs=pairs,
         adjacent_pairs=adjacent,
         dynamics=dynamics,
+        gait_joints=tuple(gait_joints),
+        gait_period=gait_period,
     )
 
 

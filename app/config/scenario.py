@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from app.config.controller import CONTROLLERS, MODES, ControllerSettings
+from app.config.controller import CONTROLLERS, MODES, ControllerSettings, is_orientation
 from app.config.errors import ConfigError
 from app.config.fields import Table, check_vector, read_toml
 
@@ -169,7 +169,7 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
     )
     if settings.d_activation <= settings.d_s:
         raise t.error("d_activation", f"must be larger than d_s = {settings.d_s}")
-    if controller == "placo" and mode != "base_orientation":
+    if controller == "placo" and mode != "base_orientation":  # no gaits either
         raise t.error("controller", "the PlaCo baseline supports mode = \"base_orientation\" only")
     margin = t.float("image_margin_px", Scenario.image_margin_px, minimum=0.0)
     physics_dt = t.float("physics_dt", Scenario.physics_dt, positive=True, maximum=dt)
@@ -236,7 +236,7 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
 def _parse_target(t: Table, mode: str, allow_at: bool = False) -> Target:
     if allow_at:
         t.raw("at_s")
-    if mode == "base_orientation":
+    if is_orientation(mode):
         target = Target(base_rpy=np.radians(t.vector("base_rpy_deg", 3)))
     else:
         has_rpy, has_points = t.has("desired_camera_rpy_deg"), t.has("desired_image_points")

@@ -23,6 +23,7 @@ from app.control.kinematics import KinematicState, base_velocity_from_momentum
 from app.control.qp import make_backend
 from app.control.tasks.base_orientation import BaseOrientationTask
 from app.control.tasks.posture import HoldTask, PostureTask
+from app.control.tasks.stroke import StrokeTask
 from app.control.tasks.visual_servoing import VisualServoingTask
 from app.control.types import StepResult
 from app.model.camera import FeatureMeasurement
@@ -50,6 +51,8 @@ class HierarchicalController:
         self.visual = VisualServoingTask(settings.lambda_)
         self.posture = PostureTask(nv, robot.q_d, settings.k_posture)
         self.hold = HoldTask(nv)
+        self.stroke = StrokeTask(nv)
+        self.stroking = False  # level 1 is `stroke` (set by a reorientation), whatever the mode
         self.momentum = MomentumConstraint()
         self.collision = SelfCollisionConstraint(
             capsules, settings.d_s, settings.d_activation, settings.xi, robot.limits.a_max, settings.dt,
@@ -141,14 +144,16 @@ class HierarchicalController:
         lost = False
         if hold:
             task1 = self.hold.rows(state)
-        elif self.mode == "base_orientation":
+        elif self.stroking:
+            task1 = self.stroke.rows(state)
+        elif self.mode in ("base_orientation", "reorient"):
             task1 = self.orientation.rows(state)
         elif features is None or not features.all_visible or self.visual.s_d is None:
             hold = lost = True
             task1 = self.hold.rows(state)
         else:
             task1 = self.visual.rows(state, features)
-        task2 = None if hold else self.posture.rows(state)
+        task2 = None if hold or self.stroking else self.posture.rows(state)
         constraints = HardConstraints(A, b, coll.G, coll.h, coll.h_max, lb, ub, lb_acc, ub_acc)
         t3 = clock()
         res = self.hierarchy.solve(task1, task2, self.settings.eps, constraints, self.v_prev, self.settings.mu,
@@ -164,7 +169,7 @@ class HierarchicalController:
         self.v_prev = v.copy()
         self._last = (v, res, coll, lb_acc.copy(), ub_acc.copy())
         error = task1.error
-        if hold and self.mode == "base_orientation":
+        if (hold or self.stroking) and self.mode in ("base_orientation", "reorient"):
             error = self.orientation.rows(state).error
         elif hold and features is not None and self.visual.s_d is not None:
             error = float(np.linalg.norm(features.s - self.visual.s_d))

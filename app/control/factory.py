@@ -9,9 +9,10 @@ from app.model.robot_model import RobotModel
 
 def make_controller(name: str, robot: RobotModel, capsules: CapsuleSet, settings: ControllerSettings, mode: str):
     if name == "hierarchy":
-        from app.control.controller import HierarchicalController
+        from app.control.reorient import ReorientingController
+        from app.gaits.library import load_library
 
-        return HierarchicalController(robot, capsules, settings, mode)
+        return ReorientingController(robot, capsules, settings, mode, gaits=load_library(robot))
     if name == "placo":
         from app.control.placo_baseline import PlacoBaselineController
 

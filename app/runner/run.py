@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from app.config.controller import is_orientation
 from app.config.errors import ConfigError
 from app.config.robot import CameraConfig
 from app.config.scenario import Scenario, Target
@@ -49,6 +50,10 @@ class ScenarioRunner:
         self.robot = robot or RobotModel.load(scenario.robot)
         cfg = self.robot.config
         self.capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
+        from app.gaits.optimize import non_adjacent_pairs
+
+        self.all_pairs = CapsuleSet(self.robot.model, cfg.capsules, non_adjacent_pairs(self.robot))
+        self._pairs_data = self.robot.model.createData()
         self.sim = make_simulation(scenario.sim, self.robot, scenario.physics_dt)
         self.controller = make_controller(
             scenario.controller, self.robot, self.capsules, scenario.settings, scenario.mode
@@ -65,6 +70,12 @@ class ScenarioRunner:
         for i, change in enumerate(scenario.changes):
             step = round(change.at_s / scenario.dt)
             self.targets.append((step, self._resolve(change.target, f"changes[{i}]")))
+        self.waypoints = {}  # turns beyond 180 deg about one axis: intermediate targets, by target
+        if is_orientation(scenario.mode):
+            from app.control.reorient import orientation_waypoints
+
+            for (_, R), t in zip(self.targets, [scenario.target, *(c.target for c in scenario.changes)], strict=True):
+                self.waypoints[id(R)] = orientation_waypoints(self.world.R0, t.base_rpy)
 
     def _resolve(self, target: Target, key: str):
         return resolve_target(self.scenario, self.world, target, key)
@@ -75,8 +86,12 @@ class ScenarioRunner:
 
     def _apply_target(self, target) -> None:
         self.target = target
-        if self.scenario.mode == "base_orientation":
-            self.controller.set_orientation_target(target)
+        if is_orientation(self.scenario.mode):
+            waypoints = self.waypoints.get(id(target), [])
+            if waypoints:
+                self.controller.set_orientation_target(target, waypoints)
+            else:
+                self.controller.set_orientation_target(target)
         else:
             self.controller.set_feature_target(target)
 
@@ -117,6 +132,8 @@ class ScenarioRunner:
         gap = np.zeros(T)
         lost_steps = 0
         lost_messages: set[str] = set()
+        min_all_pairs = self._min_all_pairs(q)
+        turn = np.zeros(3)
         self.target = self.R0 if not vs else features.s
         err[0] = self._error(q, features)
         if vs:
@@ -143,8 +160,10 @@ class ScenarioRunner:
             level2_failures += int(res.level2_failed)
             for name in res.relaxed:
                 relaxations[name] = relaxations.get(name, 0) + 1
+            turn += pin.log3(pin.Quaternion(q[3:7]).matrix().T @ pin.Quaternion(q_next[3:7]).matrix())
             q = q_next
             qs[k + 1], vs_real[k + 1] = q, v_real
+            min_all_pairs = min(min_all_pairs, self._min_all_pairs(q))
             com_drift = max(com_drift, float(np.linalg.norm(sim.com(q) - com0)))
             if vs:
                 if not res.features_visible:
@@ -189,6 +208,8 @@ class ScenarioRunner:
                 "max_integrated_angular_momentum": float(ang.max(initial=0.0)),
                 "max_com_drift_m": com_drift,
                 "min_capsule_distance_m": float(min_dist.min(initial=np.inf)),
+                "min_capsule_distance_all_pairs_m": float(min_all_pairs),
+                "net_turn_deg": np.degrees(turn).tolist(),
                 "safety_margin_m": sc.settings.d_s,
                 "qp_failures": status_counts.get("qp_failed", 0),
                 "constraint_relaxations": int(sum(relaxations.values())),
@@ -202,6 +223,10 @@ class ScenarioRunner:
                 "step_time_ms_p99": float(np.percentile(step_time, 99) * 1e3),
             }
         )
+        plan = getattr(self.controller, "plan", None)
+        if plan is not None and not vs:
+            summary["strokes"] = list(plan.strokes)
+            summary["stroke_cycles"] = plan.cycles_done
         if dynamic:
             summary["dynamic_linear_momentum_drift"] = float(drift[0])
             summary["dynamic_angular_momentum_drift"] = float(drift[1])
@@ -218,6 +243,12 @@ class ScenarioRunner:
         else:
             arrays["R_target"] = np.asarray(self.targets[-1][1])
         return RunResult(summary, t, qs, vs_real, list(robot.joint_names), arrays)
+
+    def _min_all_pairs(self, q: np.ndarray) -> float:
+        """The smallest distance over every non-adjacent capsule pair (not only the controller's listed ones)."""
+        pin.forwardKinematics(self.robot.model, self._pairs_data, q)
+        a, b = self.all_pairs.world_segments(self._pairs_data)
+        return float(self.all_pairs.distances(a, b).d.min())
 
     def _record(self, k: int, q, v, res, h_norm: float, features, err: float) -> StepRecord:
         vs = self.scenario.mode == "visual_servoing"
@@ -236,7 +267,7 @@ class ScenarioRunner:
 
     def _error(self, q: np.ndarray, features: FeatureMeasurement | None) -> float:
         """Error to the target in force: orientation angle (rad) or feature error norm."""
-        if self.scenario.mode == "base_orientation":
+        if is_orientation(self.scenario.mode):
             R = pin.Quaternion(q[3:7]).matrix()
             return float(np.linalg.norm(pin.log3(R.T @ self.target)))
         return float(np.linalg.norm(features.s - self.target))
@@ -281,7 +312,7 @@ def check_features_in_image(s: np.ndarray, camera: CameraConfig, margin_px: floa
 def resolve_target(scenario: Scenario, world: BoardWorld, target: Target, key: str):
     """Orientation targets -> world rotation; VS targets -> desired features (validated inside the image)."""
     camera = world.robot.camera
-    if scenario.mode == "base_orientation":
+    if is_orientation(scenario.mode):
         return world.R0 @ pin.rpy.rpyToMatrix(*target.base_rpy)
     if target.desired_camera_rpy is not None:
         s_d = desired_features_from_rotation(world.oMc0, world.corners, target.desired_camera_rpy, camera)

@@ -1,0 +1,184 @@
+"""Finding gaits offline: the loop that turns the base most per cycle about one body axis, under the hard limits.
+
+Variables: the cosine and sine coefficients of the joints the robot's `[gaits]` table names, at a fixed period
+`T`. Maximised: the rotation per cycle about the axis, `direction * r_axis`, less a penalty on the rotation about
+the other two axes. Constraints (SLSQP, started from a small collision-free loop, so the search stays on the
+feasible side as a barrier method would): each joint's amplitude within what its velocity and acceleration limits
+allow at `T` (`A_j <= margin min(v_max / w, a_max / w^2)`); every joint within its range (with its margin) all
+along the loop; every non-adjacent capsule pair on bodies that move relative to each other (all of them, not
+only the controller's listed pairs) at least `d_s + clearance` apart at `samples` phases along the loop, checked
+afterwards at 4x as many phases.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import minimize
+
+from app.gaits.loop import AXES, Gait, Holonomy, shortest_period
+from app.model.capsules import CapsuleSet
+
+
+@dataclass(frozen=True)
+class GaitSearch:
+    joints: tuple[str, ...]  # the joints a gait may move
+    d_s: float = 0.03
+    clearance: float = 0.01  # m kept beyond d_s along the loop, for the closed loop's tracking
+    samples: int = 24  # phases at which distances are constrained
+    holonomy_steps: int = 32
+    off_axis_weight: float = 4.0
+    seeds: int = 3
+    max_iterations: int = 80
+    initial_amplitude: float = 0.05
+    limit_margin: float = 0.95  # of the velocity and acceleration limits
+    period: float = 1.26  # s
+    free_center: bool = False  # the loop's centre posture a variable too (entered from q_d): no faster on G1
+
+
+def non_adjacent_pairs(robot) -> tuple[tuple[str, str], ...]:
+    """Every pair of capsules on bodies that move relative to each other, except those that touch by construction
+    (the robot data's adjacent pairs)."""
+    cfg, model = robot.config, robot.model
+    adjacent = {frozenset(p) for p in cfg.adjacent_pairs}
+    body = {c.name: model.frames[model.getFrameId(c.frame)].parentJoint for c in cfg.capsules}
+    return tuple((a, b) for a, b in itertools.combinations(cfg.capsule_names(), 2)
+                 if frozenset((a, b)) not in adjacent and body[a] != body[b])
+
+
+class LoopEvaluator:
+    """Rotation, distances and joint excursions of a loop given its coefficients."""
+
+    def __init__(self, robot, search: GaitSearch):
+        self.robot = robot
+        self.search = search
+        cfg = robot.config
+        self.capsules = CapsuleSet(robot.model, cfg.capsules, non_adjacent_pairs(robot))
+        self.data = robot.model.createData()
+        self.holonomy = Holonomy(robot, search.holonomy_steps)
+        self.index = np.array([robot.joint_index(j) for j in search.joints])
+        self.center = robot.q_d[7:].copy()
+        self.q = robot.q_d.copy()
+
+    def coefficients(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m = len(self.index)
+        c = np.zeros(self.robot.n)
+        s = np.zeros(self.robot.n)
+        c[self.index], s[self.index] = x[:m], x[m:2 * m]
+        return c, s
+
+    def loop_center(self, x: np.ndarray) -> np.ndarray:
+        m = len(self.index)
+        center = self.center.copy()
+        if len(x) > 2 * m:
+            center[self.index] += x[2 * m:]
+        return center
+
+    def path(self, x: np.ndarray):
+        c, s = self.coefficients(x)
+        center = self.loop_center(x)
+        return lambda phi: center + c * (np.cos(phi) - 1.0) + s * np.sin(phi)
+
+    def rotation(self, x: np.ndarray) -> np.ndarray:
+        return self.holonomy.rotation(self.path(x))
+
+    def distances(self, x: np.ndarray, samples: int) -> np.ndarray:
+        """samples x pairs distances along the loop, and along the straight entry from q_d to its centre."""
+        path = self.path(x)
+        postures = [path(phi) for phi in np.linspace(0.0, 2.0 * np.pi, samples, endpoint=False)]
+        center = self.loop_center(x)
+        postures += [self.center + k * (center - self.center) for k in (0.25, 0.5, 0.75)]
+        out = []
+        for posture in postures:
+            self.q[7:] = posture
+            pin.forwardKinematics(self.robot.model, self.data, self.q)
+            a, b = self.capsules.world_segments(self.data)
+            out.append(self.capsules.distances(a, b).d)
+        return np.array(out)
+
+    def period(self, x: np.ndarray) -> float:
+        c, s = self.coefficients(x)
+        lim = self.robot.limits
+        return shortest_period(np.hypot(c, s), lim.v_max, lim.a_max, self.search.limit_margin)
+
+    def amplitude_margin(self, x: np.ndarray) -> np.ndarray:
+        """>= 0 when each moved joint's amplitude is within what its limits allow at the search period."""
+        c, s = self.coefficients(x)
+        lim = self.robot.limits
+        w = 2.0 * np.pi / self.search.period
+        cap = self.search.limit_margin * np.minimum(lim.v_max / w, lim.a_max / w**2)
+        i = self.index
+        return (cap[i] ** 2 - c[i] ** 2 - s[i] ** 2) / cap[i]
+
+    def range_margin(self, x: np.ndarray) -> np.ndarray:
+        """>= 0 when every moved joint stays within its range: lower <= q_c - c -+ A <= upper."""
+        c, s = self.coefficients(x)
+        A = np.hypot(c, s)
+        lim = self.robot.limits
+        mid = self.loop_center(x) - c
+        i = self.index
+        return np.concatenate([(mid - A - lim.q_lower)[i], (lim.q_upper - mid - A)[i]])
+
+
+def optimize_gait(robot, axis: int, direction: int, search: GaitSearch, log=None) -> Gait:
+    """The best of `search.seeds` local optima for turning about `axis` in `direction`."""
+    log = log or (lambda msg: None)
+    ev = LoopEvaluator(robot, search)
+    m = len(ev.index)
+    rng = np.random.default_rng(1000 * axis + (direction > 0))
+    others = [k for k in range(3) if k != axis]
+
+    def objective(x):
+        r = ev.rotation(x)
+        return -(direction * r[axis] - search.off_axis_weight * float(np.sum(r[others] ** 2)))
+
+    def collision(x):
+        return ev.distances(x, search.samples).ravel() - (search.d_s + search.clearance)
+
+    def margins(x):
+        return np.concatenate([ev.range_margin(x), ev.amplitude_margin(x)])
+
+    constraints = [{"type": "ineq", "fun": collision}, {"type": "ineq", "fun": margins}]
+    best = None
+    for seed in range(search.seeds):
+        t0 = time.perf_counter()
+        x0 = rng.normal(scale=search.initial_amplitude, size=(3 if search.free_center else 2) * m)
+        for _ in range(20):  # a collision-free, in-range start
+            if np.min(collision(x0)) > 0 and np.min(margins(x0)) > 0:
+                break
+            x0 *= 0.5
+        res = minimize(objective, x0, method="SLSQP", constraints=constraints,
+                       options={"maxiter": search.max_iterations, "ftol": 1e-7})
+        x = res.x
+        for _ in range(40):  # an iterate a little outside (iteration limit): shrink the loop toward its centre
+            if np.min(collision(x)) >= 0.0 and np.min(margins(x)) >= 0.0:
+                break
+            x = 0.99 * x
+        feasible = np.min(collision(x)) >= 0.0 and np.min(margins(x)) >= 0.0
+        rate = -objective(x) / search.period
+        log(f"  {AXES[axis]}{'+' if direction > 0 else '-'} seed {seed}: {np.degrees(rate):.1f} deg/s "
+            f"({'feasible' if feasible else 'infeasible'}, {res.nit} iterations, {time.perf_counter() - t0:.0f} s)")
+        if feasible and (best is None or rate > best[0]):
+            best = (rate, x)
+    if best is None:
+        raise RuntimeError(f"no feasible loop found for {AXES[axis]} {direction:+d}")
+    return make_gait(ev, axis, direction, best[1])
+
+
+def make_gait(ev: LoopEvaluator, axis: int, direction: int, x: np.ndarray) -> Gait:
+    c, s = ev.coefficients(x)
+    center = ev.loop_center(x)
+    rotation = ev.rotation(x)
+    scales = []
+    for scale in (0.25, 0.5, 0.75, 1.0):
+        r = ev.holonomy.rotation(lambda phi, k=scale: center + k * (c * (np.cos(phi) - 1.0) + s * np.sin(phi)))
+        scales.append((scale, float(r[axis])))
+    return Gait(
+        name=f"{AXES[axis]}{'+' if direction > 0 else '-'}", axis=axis, direction=direction, period=ev.period(x),
+        center=center, c=c, s=s, rotation=rotation,
+        min_distance=float(ev.distances(x, 4 * ev.search.samples).min()), scale_rotation=tuple(scales),
+    )
