@@ -72,15 +72,20 @@ def test_stop_brakes_within_a_max_then_waits(session):
 
 
 def test_an_unreachable_pitch_says_stalled_at_joint_limits(session):
+    """Without gaits (a robot that has none), the one-shot task stops at joint limits and says so."""
     session.apply(cmd.Reset())
-    session.apply(cmd.SetOrientationTarget((0.0, 170 * DEG, 0.0)))
-    session.apply(cmd.Start())
-    run(session, 1200)
-    assert session.orientation_error() > 10 * DEG
-    assert session.stalled.startswith("stalled at joint limits: "), session.stalled
-    assert session.snapshot().stalled == session.stalled
-    session.apply(cmd.SetOrientationTarget((0.0, 0.0, 0.0)))
-    assert session.stalled == "", "a new goal clears the stall"
+    gaits, session.controller.gaits = session.controller.gaits, []
+    try:
+        session.apply(cmd.SetOrientationTarget((0.0, 170 * DEG, 0.0)))
+        session.apply(cmd.Start())
+        run(session, 1200)
+        assert session.orientation_error() > 10 * DEG
+        assert session.stalled.startswith("stalled at joint limits: "), session.stalled
+        assert session.snapshot().stalled == session.stalled
+        session.apply(cmd.SetOrientationTarget((0.0, 0.0, 0.0)))
+        assert session.stalled == "", "a new goal clears the stall"
+    finally:
+        session.controller.gaits = gaits
 
 
 def test_a_scenario_timeline_changes_the_goal_on_time(session, tmp_path):
@@ -174,3 +179,22 @@ def test_dynamic_simulation_and_rendered_camera_switched_in_a_session(g1):
     snap = session.snapshot()
     assert "green" in snap.camera_message and "holding" in snap.qp_status
     assert np.max(np.abs(snap.v[6:])) < session.limits.rest_speed  # measured: the servos hold it still
+
+
+def test_a_target_beyond_one_reconfiguration_is_reached_with_strokes_not_stalled(g1):
+    """A 170 deg pitch from the browser: the one-shot task stalls, the controller turns to strokes by itself, the
+    status shows the plan instead of "stalled", and the robot gets there."""
+    session = TeleopSession(default_scenario("g1"), robot=g1)
+    session.apply(cmd.SetOrientationTarget((0.0, 170 * DEG, 0.0)))
+    session.apply(cmd.Start())
+    shown = set()
+    for _ in range(2000):
+        session.advance()
+        snap = session.snapshot(detail=False)
+        assert not snap.stalled, snap.stalled
+        if snap.strokes:
+            shown.add(snap.strokes.split(":")[0])
+        if snap.orientation_error < DEG:
+            break
+    assert snap.orientation_error < DEG, np.degrees(snap.orientation_error)
+    assert any("pitch" in s for s in shown), shown

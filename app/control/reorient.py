@@ -14,7 +14,7 @@ Rotations larger than 180 deg about one axis (a 360 deg yaw is the identity as a
 
 Which: `mode = "reorient"` plans strokes whenever the error exceeds `finish_angle`; `base_orientation` runs the
 one-shot task and turns to strokes by itself when the target is farther than `reach_angle` or when the one-shot
-task stalls (no progress for `stall_s` with the error above `finish_angle`).
+task stalls (no progress for `stall_s` with the error above `stall_angle`).
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ class ReorientSettings:
     waypoint_angle: float = np.radians(45.0)  # within this of an intermediate waypoint, go on to the next
     reach_angle: float = np.radians(100.0)  # base_orientation: farther than this, strokes from the start
     stall_s: float = 1.0
+    stall_angle: float = np.radians(1.0)  # a one-shot task stuck farther than this turns to strokes
     ramp_s: float = 0.3  # phase speed ramp from rest to the gait's rate
     scales: tuple[float, ...] = (0.5, 0.75, 1.0)
     approach_speed: float = 1.0  # rad/s, onto a loop's start posture
@@ -71,6 +72,7 @@ class ReorientingController(HierarchicalController):
         self.gaits = gaits or []
         self.rs = reorient or ReorientSettings()
         self._waypoints: list[np.ndarray] = []
+        self._goal = np.array(self.orientation.R_des, dtype=float)
         self._reset_plan()
 
     def _reset_plan(self) -> None:
@@ -86,18 +88,24 @@ class ReorientingController(HierarchicalController):
 
     def reset(self, q, features=None) -> None:
         super().reset(q, features)
-        self._waypoints = []
         self._reset_plan()
 
     def set_mode(self, mode, q, features=None) -> None:
         super().set_mode(mode, q, features)
         self._reset_plan()
 
+    def seed_targets(self, q, features=None) -> None:
+        super().seed_targets(q, features)
+        self._goal = self.orientation.R_des.copy()
+        self._waypoints = []
+
     def set_orientation_target(self, R_des, waypoints: list[np.ndarray] | None = None) -> None:
         super().set_orientation_target(R_des)
         self._waypoints = [np.asarray(R, dtype=float) for R in (waypoints or [])]
+        moved = _angle(self._goal, self.orientation.R_des) > 1e-9
         self._goal = self.orientation.R_des.copy()
-        self._progress = []
+        if moved:  # a session sets its (rate-limited) target every step: progress counts from the last change
+            self._progress = []
 
     # --- the step --------------------------------------------------------------------------------------------
     def step(self, q, features=None, hold=False):
@@ -125,16 +133,17 @@ class ReorientingController(HierarchicalController):
 
     def _should_stroke(self, R: np.ndarray, goal: np.ndarray) -> bool:
         error = _angle(R, goal)
-        if error <= self.rs.finish_angle and not self._waypoints:
-            self._progress = []
-            return False
-        if self.mode == "reorient" or self._waypoints or error > self.rs.reach_angle:
-            return True
-        self._progress.append((self._t, error))  # base_orientation: strokes only if the one-shot task stalls
+        self._progress.append((self._t, error))
         while self._progress and self._progress[0][0] < self._t - self.rs.stall_s:
             self._progress.pop(0)
         t0, e0 = self._progress[0]
-        return self._t - t0 >= 0.9 * self.rs.stall_s and e0 - error < 0.02 * e0
+        stalled = error > self.rs.stall_angle and self._t - t0 >= 0.9 * self.rs.stall_s and e0 - error < 0.02 * e0
+        if stalled:  # the one-shot task is stuck (joint limits, capsules): strokes, whatever the mode
+            self._progress = []
+            return True
+        if error <= self.rs.finish_angle and not self._waypoints:
+            return False
+        return self.mode == "reorient" or bool(self._waypoints) or error > self.rs.reach_angle
 
     def _best_cycle(self, R: np.ndarray, goal: np.ndarray) -> tuple[Gait, float, float] | None:
         """The gait and scale leaving the smallest error after one cycle, if that beats stopping now."""

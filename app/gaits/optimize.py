@@ -170,12 +170,14 @@ def optimize_gait(robot, axis: int, direction: int, search: GaitSearch, log=None
 
 
 def make_gait(ev: LoopEvaluator, axis: int, direction: int, x: np.ndarray) -> Gait:
+    """The loop as stored: its rotation integrated finely (the search's 32 segments are 0.6 % off)."""
     c, s = ev.coefficients(x)
     center = ev.loop_center(x)
-    rotation = ev.rotation(x)
+    fine = Holonomy(ev.robot, 512)
+    rotation = fine.rotation(ev.path(x))
     scales = []
     for scale in (0.25, 0.5, 0.75, 1.0):
-        r = ev.holonomy.rotation(lambda phi, k=scale: center + k * (c * (np.cos(phi) - 1.0) + s * np.sin(phi)))
+        r = fine.rotation(lambda phi, k=scale: center + k * (c * (np.cos(phi) - 1.0) + s * np.sin(phi)))
         scales.append((scale, float(r[axis])))
     return Gait(
         name=f"{AXES[axis]}{'+' if direction > 0 else '-'}", axis=axis, direction=direction, period=ev.period(x),

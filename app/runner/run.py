@@ -201,6 +201,9 @@ class ScenarioRunner:
         else:
             summary["initial_orientation_error_deg"] = float(np.degrees(err[0]))
             summary["final_orientation_error_deg"] = float(np.degrees(err[-1]))
+            outside = np.flatnonzero(err >= np.radians(1.0))
+            summary["time_to_within_1_deg_s"] = (float((outside[-1] + 1) * dt) if len(outside) else 0.0) \
+                if err[-1] < np.radians(1.0) else None
         summary.update(
             {
                 "max_momentum_residual": float(residual.max(initial=0.0)),

@@ -369,6 +369,10 @@ class TeleopSession:
         """A goal the robot no longer gets closer to, with some constraint binding: say which, not silence."""
         if self.run_state != "running":
             return
+        if getattr(self.controller, "stroking", False):  # reorienting with strokes: progress comes per cycle
+            self.stalled = ""
+            self._errors.clear()
+            return
         orientation = self.mode == "base_orientation"
         err = self._errors_now[0] if orientation else self._errors_now[1]
         tol = self.limits.stall_tolerance_rad if orientation else self.limits.stall_feature_tolerance
@@ -467,8 +471,16 @@ class TeleopSession:
             camera_image=self._camera_jpeg() if detail else None,
             camera_frame=self.camera.frames,
             camera_message=self.camera.message,
+            strokes=self._strokes(),
             capsules=self.capsule_view() if detail else None,
         )
+
+    def _strokes(self) -> str:
+        plan = getattr(self.controller, "plan", None)
+        if plan is None or not plan.gait:
+            return ""
+        return (f"{plan.phase} {plan.gait} x{plan.scale:g}: {plan.cycles_done} cycles done, ~{plan.cycles_left} left, "
+                f"~{plan.time_left_s:.1f} s to target")
 
     def _camera_jpeg(self) -> bytes | None:
         """The last rendered frame, encoded once per frame (the loop publishes more often than the camera runs)."""

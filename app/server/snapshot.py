@@ -92,6 +92,7 @@ class Snapshot:
     camera_image: bytes | None = None  # the last rendered frame, JPEG
     camera_frame: int = 0  # frames rendered so far: the image changed when this did
     camera_message: str = ""  # lost markers
+    strokes: str = ""  # the reorientation in progress: gait, cycles done and left, time to target
     capsules: CapsuleView | None = None
     timing: LoopTiming = field(default_factory=LoopTiming)
     seq: int = 0  # incremented by the loop at every publication

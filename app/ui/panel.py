@@ -22,7 +22,7 @@ from app.sim.factory import FEATURE_LABELS, SIMULATION_LABELS
 EDIT_GRACE_S = 1.0  # a half-typed number ("-", "1e") may wait this long; a field being typed is not overwritten
 NUMBER_PREFIX = re.compile(r"^[+-]?(\d+\.?\d*|\.\d*)?([eE][+-]?\d*)?$")
 STATUS_FIELDS = ("Run state", "Recording", "Orientation error (deg)", "Feature error", "Momentum |h|",
-                 "Min distance (mm)", "QP status", "Camera", "Dynamic vs prediction (deg)", "Step time (ms)",
+                 "Min distance (mm)", "QP status", "Strokes", "Camera", "Dynamic vs prediction (deg)", "Step time (ms)",
                  "Real-time factor", "Loop period p99 (ms)", "Simulation time (s)")
 PLOTS = (("feature_error", "Feature error |s - s_d|"), ("orientation_error_deg", "Orientation error (deg)"),
          ("momentum", "Momentum |h|"), ("min_distance_mm", "Min capsule distance (mm)"),
@@ -252,6 +252,7 @@ class ClientPanel:
             "Momentum |h|": f"{snap.momentum_norm:.1e}",
             "Min distance (mm)": f"{snap.min_distance * 1e3:.1f}" if np.isfinite(snap.min_distance) else "-",
             "QP status": qp,
+            "Strokes": snap.strokes or "-",
             "Camera": (snap.camera_message or "all 4 markers found") if snap.feature_source == "rendered"
             else "projected (no image)",
             "Dynamic vs prediction (deg)": f"{np.degrees(snap.prediction_gap):.4f}" if snap.sim == "dynamic" else "-",
