@@ -35,6 +35,7 @@ class ReorientSettings:
     reach_angle: float = np.radians(100.0)  # base_orientation: farther than this, strokes from the start
     stall_s: float = 1.0
     stall_angle: float = np.radians(1.0)  # a one-shot task stuck farther than this turns to strokes
+    check_every: int = 10  # control steps between looks at the one-shot task's progress
     ramp_s: float = 0.3  # phase speed ramp from rest to the gait's rate
     scales: tuple[float, ...] = (0.5, 0.75, 1.0)
     approach_speed: float = 1.0  # rad/s, onto a loop's start posture
@@ -85,6 +86,7 @@ class ReorientingController(HierarchicalController):
         self._approach: tuple[np.ndarray, np.ndarray, float, float] | None = None
         self._progress: list[tuple[float, float]] = []
         self._t = 0.0
+        self._steps = 0
 
     def reset(self, q, features=None) -> None:
         super().reset(q, features)
@@ -115,16 +117,18 @@ class ReorientingController(HierarchicalController):
             return super().step(q, features, hold)
         dt = self.settings.dt
         self._t += dt
-        R = pin.Quaternion(q[3:7]).matrix()
-        goal = self._current_goal(R)
-        if self.stroking:
-            self._advance_stroke(q, R, goal, dt)
-        else:
-            self.orientation.R_des = goal
-            if self._should_stroke(R, goal):
-                self._start_cycle(q, R, goal)
-        res = super().step(q, features, hold)
-        return res
+        self._steps += 1
+        watch = self.stroking or self._waypoints or self.mode == "reorient" or self._steps % self.rs.check_every == 0
+        if watch:  # the one-shot task's progress is looked at every few steps: the control step stays lean
+            R = pin.Quaternion(q[3:7]).matrix()
+            goal = self._current_goal(R)
+            if self.stroking:
+                self._advance_stroke(q, R, goal, dt)
+            else:
+                self.orientation.R_des = goal
+                if self._should_stroke(R, goal):
+                    self._start_cycle(q, R, goal)
+        return super().step(q, features, hold)
 
     def _current_goal(self, R: np.ndarray) -> np.ndarray:
         while self._waypoints and _angle(R, self._waypoints[0]) < self.rs.waypoint_angle:
