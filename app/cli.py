@@ -86,12 +86,11 @@ def _cmd_gaits(args: argparse.Namespace) -> int:
     for j in joints:
         if j not in robot.joint_names:
             raise ConfigError("gaits.joints", f"no joint named {j!r} in {args.robot}")
-    search = GaitSearch(joints=joints, period=robot.config.gait_period, seeds=args.seeds,
-                        max_iterations=args.iterations, d_s=args.d_s)
+    search = GaitSearch(joints=joints, seeds=args.seeds, max_iterations=args.iterations, d_s=args.d_s)
     gaits = []
     for axis in range(3):
         for direction in (1, -1):
-            gaits.append(optimize_gait(robot, axis, direction, search,
+            gaits.append(optimize_gait(robot, axis, direction, search, periods=robot.config.gait_periods,
                                        log=lambda m: print(m, file=sys.stderr, flush=True)))
     print(markdown_table(table_rows(gaits, robot)))
     if not args.dry_run:

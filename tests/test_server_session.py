@@ -198,3 +198,16 @@ def test_a_target_beyond_one_reconfiguration_is_reached_with_strokes_not_stalled
             break
     assert snap.orientation_error < DEG, np.degrees(snap.orientation_error)
     assert any("pitch" in s for s in shown), shown
+
+
+def test_a_reorient_scenario_loads_and_runs_in_a_session(g1, tmp_path):
+    from tests.conftest import SCENARIOS
+
+    session = TeleopSession(default_scenario("g1"), robot=g1)
+    session.apply(cmd.LoadScenario(str(SCENARIOS / "g1_reorient_combined.toml")))
+    assert session.mode == "reorient"
+    session.apply(cmd.Start())
+    run(session, 300)
+    snap = session.snapshot(detail=False)
+    assert snap.strokes.startswith(("approach", "stroke")), snap.strokes
+    assert snap.orientation_error < np.radians(170.0)

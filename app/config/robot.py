@@ -140,7 +140,7 @@ class RobotConfig:
     adjacent_pairs: tuple[tuple[str, str], ...] = field(default=())  # pairs that touch by construction
     dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
     gait_joints: tuple[str, ...] = ()  # the joints `orbit-teleop gaits` may move
-    gait_period: float = 1.26  # s, the period the gait search runs at
+    gait_periods: tuple[float, ...] = (1.26,)  # s, the periods the gait search tries (the fastest gait is kept)
 
     def capsule_names(self) -> list[str]:
         return [c.name for c in self.capsules]
@@ -213,7 +213,11 @@ def load_robot_config(name_or_dir: str | Path, models_dir: Path = ROBOT_MODELS_D
     gait_joints = gt.raw("joints", [])
     if not isinstance(gait_joints, list) or not all(isinstance(j, str) for j in gait_joints):
         raise gt.error("joints", "expected an array of joint names")
-    gait_period = gt.float("period_s", 1.26, positive=True, maximum=10.0)
+    periods = gt.raw("periods_s", [1.26])
+    if not isinstance(periods, list) or not periods:
+        raise gt.error("periods_s", "expected a non-empty array of periods (s)")
+    gait_periods = tuple(check_float(f"{gt.key('periods_s')}[{i}]", p, positive=True, maximum=10.0, source=source)
+                         for i, p in enumerate(periods))
     gt.finish()
 
     locked = t.raw("locked_joints", [])
@@ -240,7 +244,7 @@ def load_robot_config(name_or_dir: str | Path, models_dir: Path = ROBOT_MODELS_D
         adjacent_pairs=adjacent,
         dynamics=dynamics,
         gait_joints=tuple(gait_joints),
-        gait_period=gait_period,
+        gait_periods=gait_periods,
     )
 
 

@@ -12,6 +12,7 @@ afterwards at 4x as many phases.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
 from dataclasses import dataclass
@@ -124,9 +125,27 @@ class LoopEvaluator:
         return np.concatenate([(mid - A - lim.q_lower)[i], (lim.q_upper - mid - A)[i]])
 
 
-def optimize_gait(robot, axis: int, direction: int, search: GaitSearch, log=None) -> Gait:
-    """The best of `search.seeds` local optima for turning about `axis` in `direction`."""
+def optimize_gait(robot, axis: int, direction: int, search: GaitSearch, log=None,
+                  periods: tuple[float, ...] | None = None) -> Gait:
+    """The fastest (deg/s) of the local optima over `periods` (default: the search's own) and seeds."""
     log = log or (lambda msg: None)
+    best = None
+    for period in periods or (search.period,):
+        log(f"  period {period:g} s")
+        try:
+            gait = _optimize_at_period(robot, axis, direction, dataclasses.replace(search, period=period), log)
+        except RuntimeError as e:
+            log(f"    {e}")
+            continue
+        rate = direction * gait.rotation[axis] / gait.period
+        if best is None or rate > best[0]:
+            best = (rate, gait)
+    if best is None:
+        raise RuntimeError(f"no feasible loop found for {AXES[axis]} {direction:+d}")
+    return best[1]
+
+
+def _optimize_at_period(robot, axis: int, direction: int, search: GaitSearch, log) -> Gait:
     ev = LoopEvaluator(robot, search)
     m = len(ev.index)
     rng = np.random.default_rng(1000 * axis + (direction > 0))
@@ -154,13 +173,17 @@ def optimize_gait(robot, axis: int, direction: int, search: GaitSearch, log=None
         res = minimize(objective, x0, method="SLSQP", constraints=constraints,
                        options={"maxiter": search.max_iterations, "ftol": 1e-7})
         x = res.x
-        for _ in range(40):  # an iterate a little outside (iteration limit): shrink the loop toward its centre
-            if np.min(collision(x)) >= 0.0 and np.min(margins(x)) >= 0.0:
+
+        def fine_ok(x):  # d_s at 4x the phases (big loops can cross between the search's samples)
+            return np.min(ev.distances(x, 4 * search.samples)) >= search.d_s + 0.25 * search.clearance
+
+        for _ in range(60):  # an iterate a little outside (iteration limit): shrink the loop toward its centre
+            if np.min(collision(x)) >= 0.0 and np.min(margins(x)) >= 0.0 and fine_ok(x):
                 break
             x = 0.99 * x
-        feasible = np.min(collision(x)) >= 0.0 and np.min(margins(x)) >= 0.0
+        feasible = np.min(collision(x)) >= 0.0 and np.min(margins(x)) >= 0.0 and fine_ok(x)
         rate = -objective(x) / search.period
-        log(f"  {AXES[axis]}{'+' if direction > 0 else '-'} seed {seed}: {np.degrees(rate):.1f} deg/s "
+        log(f"    {AXES[axis]}{'+' if direction > 0 else '-'} seed {seed}: {np.degrees(rate):.1f} deg/s "
             f"({'feasible' if feasible else 'infeasible'}, {res.nit} iterations, {time.perf_counter() - t0:.0f} s)")
         if feasible and (best is None or rate > best[0]):
             best = (rate, x)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from app.config.controller import CONTROLLERS, check_mode
+from app.config.controller import CONTROLLERS, check_mode, is_orientation
 from app.config.errors import ConfigError
 from app.config.fields import check_float
 from app.config.scenario import FEATURE_SOURCES, SIMULATIONS, Scenario, load_scenario
@@ -38,7 +38,8 @@ from app.server.snapshot import CapsuleView, Snapshot
 from app.sim.factory import make_feature_source, make_simulation
 from app.sim.world import BoardWorld
 
-MODE_LABELS = {"base_orientation": "Base orientation", "visual_servoing": "Visual servoing"}
+MODE_LABELS = {"base_orientation": "Base orientation", "visual_servoing": "Visual servoing",
+               "reorient": "Reorient (strokes)"}
 CONTROLLER_LABELS = {"hierarchy": "Strict hierarchy (paper)", "placo": "PlaCo baseline"}
 
 
@@ -101,7 +102,7 @@ class TeleopSession:
         self.message = f"loaded {scenario.name}"
 
     def _set_goal(self, goal) -> None:
-        if self.mode == "base_orientation":
+        if is_orientation(self.mode):
             self.R_goal = np.asarray(goal, dtype=float).copy()
         else:
             self.s_goal = np.asarray(goal, dtype=float).copy()
@@ -342,7 +343,11 @@ class TeleopSession:
         return True
 
     def _shape_targets(self, dt: float) -> None:
-        if self.mode == "base_orientation":
+        if self.mode == "reorient":  # strokes are smooth by construction: the planner needs the goal itself
+            self.R_cmd = self.R_goal.copy()
+            self.controller.set_orientation_target(self.R_cmd)
+            return
+        if is_orientation(self.mode):
             e = pin.log3(self.R_cmd.T @ self.R_goal)
             angle = float(np.linalg.norm(e))
             step = min(angle, self.limits.max_orientation_rate * dt)
@@ -373,7 +378,7 @@ class TeleopSession:
             self.stalled = ""
             self._errors.clear()
             return
-        orientation = self.mode == "base_orientation"
+        orientation = is_orientation(self.mode)
         err = self._errors_now[0] if orientation else self._errors_now[1]
         tol = self.limits.stall_tolerance_rad if orientation else self.limits.stall_feature_tolerance
         self._errors.append((self.t, err))
@@ -398,7 +403,7 @@ class TeleopSession:
             self.stalled = ""
 
     def _target_settled(self) -> bool:
-        if self.mode == "base_orientation":
+        if is_orientation(self.mode):
             return float(np.linalg.norm(pin.log3(self.R_cmd.T @ self.R_goal))) < 1e-9
         return float(np.max(np.abs(self.s_cmd - self.s_goal))) < 1e-12
 
