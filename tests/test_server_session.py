@@ -211,3 +211,20 @@ def test_a_reorient_scenario_loads_and_runs_in_a_session(g1, tmp_path):
     snap = session.snapshot(detail=False)
     assert snap.strokes.startswith(("approach", "stroke")), snap.strokes
     assert snap.orientation_error < np.radians(170.0)
+
+
+def test_a_full_yaw_turn_typed_in_the_browser_is_a_full_turn(g1):
+    """360 deg yaw is the start orientation as a matrix: the session turns it into waypoints, and the robot turns
+    a whole revolution with strokes."""
+    session = TeleopSession(default_scenario("g1"), robot=g1)
+    assert "waypoints" in session.apply(cmd.SetOrientationTarget((0.0, 0.0, 360 * DEG)))
+    session.apply(cmd.Start())
+    yaw_turned = 0.0
+    R_prev = session.base_rotation()
+    for _ in range(1500):
+        session.advance()
+        R = session.base_rotation()
+        yaw_turned += pin.log3(R_prev.T @ R)[2]
+        R_prev = R
+    assert yaw_turned > np.radians(330.0), np.degrees(yaw_turned)
+    assert session.orientation_error() < np.radians(1.0)

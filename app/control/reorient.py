@@ -102,11 +102,14 @@ class ReorientingController(HierarchicalController):
         self._waypoints = []
 
     def set_orientation_target(self, R_des, waypoints: list[np.ndarray] | None = None) -> None:
+        """`waypoints`: rotations to pass on the way (a turn beyond 180 deg). A session sets its target every step:
+        the same target again keeps the waypoints not yet passed and the progress measured so far."""
         super().set_orientation_target(R_des)
-        self._waypoints = [np.asarray(R, dtype=float) for R in (waypoints or [])]
         moved = _angle(self._goal, self.orientation.R_des) > 1e-9
+        if waypoints is not None or moved:
+            self._waypoints = [np.asarray(R, dtype=float) for R in (waypoints or [])]
         self._goal = self.orientation.R_des.copy()
-        if moved:  # a session sets its (rate-limited) target every step: progress counts from the last change
+        if moved:
             self._progress = []
 
     # --- the step --------------------------------------------------------------------------------------------
@@ -153,8 +156,9 @@ class ReorientingController(HierarchicalController):
         """The gait and scale leaving the smallest error after one cycle, if that beats stopping now."""
         E = R.T @ goal
         best = None
+        scales = (1.0,) if self._waypoints else self.rs.scales  # on the way to a further target, full strokes
         for g in self.gaits:
-            for k in self.rs.scales:
+            for k in scales:
                 ratio = g.rotation_at_scale(k) / g.rotation[g.axis]
                 after = _angle(pin.exp3(g.rotation * ratio), E)
                 if best is None or after < best[2]:
@@ -170,8 +174,9 @@ class ReorientingController(HierarchicalController):
             self._finish(q)
             return
         g, k, _ = choice
+        self.plan.scale = k  # every scale passes through the loop's start: the same gait goes on without stopping
         if self._gait is not g or self._phi_dot == 0.0:
-            self._gait, self.plan.scale = g, k
+            self._gait = g
             self._phi, self._phi_dot = 0.0, 0.0
             start = g.q(0.0, k)
             distance = float(np.max(np.abs(start - q[7:])))
@@ -189,7 +194,7 @@ class ReorientingController(HierarchicalController):
         self.plan.time_left_s = self.plan.cycles_left * g.period_at_scale(k) + 2.0
         R_next = R @ pin.exp3(g.rotation * (g.rotation_at_scale(k) / g.rotation[g.axis]))
         follow = self._best_cycle(R_next, goal)
-        self._last_cycle = follow is None or follow[0] is not g or follow[1] != k
+        self._last_cycle = follow is None or follow[0] is not g
 
     def _finish(self, q) -> None:
         self.stroking = False
@@ -220,6 +225,8 @@ class ReorientingController(HierarchicalController):
             self._phi_dot = max(0.0, self._phi_dot - accel * dt) if remaining > 1e-9 else 0.0
             if remaining > 1e-9 and self._phi_dot < 1e-3:
                 self._phi_dot = min(np.sqrt(2.0 * accel * remaining), omega)
+        elif self._phi_dot > omega:  # a larger amplitude next: slower, within the ramp's rate
+            self._phi_dot = max(omega, self._phi_dot - accel * dt)
         else:
             self._phi_dot = min(omega, self._phi_dot + accel * dt)
         self._phi = min(2.0 * np.pi, self._phi + self._phi_dot * dt)

@@ -30,7 +30,7 @@ class GaitSearch:
     joints: tuple[str, ...]  # the joints a gait may move
     d_s: float = 0.03
     clearance: float = 0.01  # m kept beyond d_s along the loop, for the closed loop's tracking
-    samples: int = 24  # phases at which distances are constrained
+    samples: int = 48  # phases at which distances are constrained (24 let fast loops cross between them)
     holonomy_steps: int = 32
     off_axis_weight: float = 4.0
     seeds: int = 3
@@ -205,5 +205,5 @@ def make_gait(ev: LoopEvaluator, axis: int, direction: int, x: np.ndarray) -> Ga
     return Gait(
         name=f"{AXES[axis]}{'+' if direction > 0 else '-'}", axis=axis, direction=direction, period=ev.period(x),
         center=center, c=c, s=s, rotation=rotation,
-        min_distance=float(ev.distances(x, 4 * ev.search.samples).min()), scale_rotation=tuple(scales),
+        min_distance=float(ev.distances(x, 720).min()), scale_rotation=tuple(scales),
     )

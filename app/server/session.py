@@ -29,6 +29,7 @@ from app.config.errors import ConfigError
 from app.config.fields import check_float
 from app.config.scenario import FEATURE_SOURCES, SIMULATIONS, Scenario, load_scenario
 from app.control.factory import make_controller
+from app.control.reorient import orientation_waypoints
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
 from app.record.records import StepRecord
@@ -102,6 +103,7 @@ class TeleopSession:
         self.message = f"loaded {scenario.name}"
 
     def _set_goal(self, goal) -> None:
+        self.goal_waypoints = []
         if is_orientation(self.mode):
             self.R_goal = np.asarray(goal, dtype=float).copy()
         else:
@@ -133,6 +135,7 @@ class TeleopSession:
         """Goals and targets where the robot is now: nothing moves until a goal changes."""
         self.R_goal = self.base_rotation().copy()
         self.R_cmd = self.R_goal.copy()
+        self.goal_waypoints: list[np.ndarray] = []
         self.s_goal = self.features.s.copy()
         self.s_cmd = self.s_goal.copy()
         self.controller.seed_targets(self.q, self.features if self.mode == "visual_servoing" else None)
@@ -269,9 +272,12 @@ class TeleopSession:
         if np.any(np.abs(rpy) > 2 * np.pi):
             raise ConfigError("Target roll/pitch/yaw", "angles must be within +-360 deg")
         self.R_goal = pin.rpy.rpyToMatrix(*rpy)
+        # A turn beyond 150 deg about one world axis (360 deg yaw is the start orientation as a matrix): waypoints
+        # along the way, handed to the reorientation planner
+        self.goal_waypoints = orientation_waypoints(np.eye(3), np.asarray(rpy, dtype=float))
         self._errors.clear()
         self.stalled = ""
-        return "orientation goal set"
+        return "orientation goal set" + (f" ({len(self.goal_waypoints)} waypoints)" if self.goal_waypoints else "")
 
     def _on_SetFeatureTarget(self, c: cmd.SetFeatureTarget) -> str:
         if self.mode != "visual_servoing":
@@ -343,9 +349,13 @@ class TeleopSession:
         return True
 
     def _shape_targets(self, dt: float) -> None:
-        if self.mode == "reorient":  # strokes are smooth by construction: the planner needs the goal itself
-            self.R_cmd = self.R_goal.copy()
-            self.controller.set_orientation_target(self.R_cmd)
+        if self.mode == "reorient" or self.goal_waypoints:  # strokes are smooth by construction: the planner
+            self.R_cmd = self.R_goal.copy()  # needs the goal itself
+            if self.goal_waypoints and hasattr(self.controller, "plan"):
+                self.controller.set_orientation_target(self.R_cmd, self.goal_waypoints)
+                self.goal_waypoints = []  # handed over: the controller drops each as it passes it
+            elif not self.goal_waypoints:
+                self.controller.set_orientation_target(self.R_cmd)
             return
         if is_orientation(self.mode):
             e = pin.log3(self.R_cmd.T @ self.R_goal)
