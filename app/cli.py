@@ -349,7 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
     gaits = sub.add_parser("gaits", help="find the robot's cyclic gaits (one per body axis and direction) and write "
                                          "robot_models/ROBOT/gaits.toml with its table")
     gaits.add_argument("robot")
-    gaits.add_argument("--seeds", type=int, default=2, help="local searches per gait (the best is kept)")
+    gaits.add_argument("--seeds", type=int, default=3, help="local searches per gait and period (the best is kept)")
     gaits.add_argument("--iterations", type=int, default=150, help="SLSQP iterations per search")
     gaits.add_argument("--d-s", type=float, default=0.03, help="safety distance every capsule pair keeps (m)")
     gaits.add_argument("--dry-run", action="store_true", help="print the table, write nothing")

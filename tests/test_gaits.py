@@ -63,7 +63,8 @@ def test_the_stored_rotation_is_the_loops_holonomy(robot_and_gaits):
         np.testing.assert_allclose(fine.rotation(g.q), g.rotation, atol=np.radians(0.01), err_msg=g.name)
 
 
-@pytest.mark.parametrize("target", ["g1_reorient_pitch_180", "g1_reorient_combined"])
+@pytest.mark.parametrize("target", ["g1_reorient_pitch_180", "g1_reorient_roll_180", "g1_reorient_yaw_360",
+                                    "g1_reorient_combined"])
 def test_reorientation_in_the_dynamic_simulation(target):
     """Closed loop on the simulator's state: the strokes turn the physical robot too."""
     from app.config.scenario import load_scenario
@@ -72,7 +73,7 @@ def test_reorientation_in_the_dynamic_simulation(target):
 
     scenario = load_scenario(SCENARIOS / f"{target}.toml", ['sim="dynamic"', "duration_s=12"])
     s = ScenarioRunner(scenario).run().summary
-    assert s["final_orientation_error_deg"] < 2.0
+    assert s["final_orientation_error_deg"] < 2.0  # within 12 s of simulated time, from rest
     assert s["min_capsule_distance_all_pairs_m"] >= s["safety_margin_m"] - 1e-3
     assert s["dynamic_linear_momentum_drift"] < 1e-6 and s["dynamic_angular_momentum_drift"] < 1e-6
     assert s["joint_limit_violations"] == 0 and s["qp_failures"] == 0

@@ -28,7 +28,7 @@ TASK_BOUNDS = {
 }
 
 
-def check_hard_bounds(s: dict, max_reversals_per_s: float = 2.0) -> None:
+def check_hard_bounds(s: dict) -> None:
     assert s["max_momentum_residual"] < 1e-9
     assert s["max_integrated_linear_momentum"] < 1e-6
     assert s["max_integrated_angular_momentum"] < 1e-6
@@ -38,16 +38,14 @@ def check_hard_bounds(s: dict, max_reversals_per_s: float = 2.0) -> None:
     assert s["joint_limit_violations"] == 0
     assert s["velocity_limit_violations"] == 0
     assert s["acceleration_limit_violations"] == 0
-    assert s["max_velocity_reversals_per_s"] < max_reversals_per_s
+    assert s["max_velocity_reversals_per_s"] < 2
 
 
 @pytest.mark.parametrize("name", sorted(p.stem for p in SCENARIOS.glob("g1_*.toml")))
 def test_shipped_scenario_meets_its_bounds(name, g1):
     scenario = load_scenario(SCENARIOS / f"{name}.toml")
     s = ScenarioRunner(scenario, robot=g1).run().summary
-    # Strokes swing every joint once per cycle: two reversals per 1.25 s cycle while they run. On the roll and
-    # yaw turns that is 2.0-2.2 per second over the run, beyond the bound of 2 (a known shortfall).
-    check_hard_bounds(s, 2.5 if name in ("g1_reorient_roll_180", "g1_reorient_yaw_360") else 2.0)
+    check_hard_bounds(s)
     if name in TASK_BOUNDS:
         key, bound = TASK_BOUNDS[name]
         assert s[key] < bound, f"{key} = {s[key]}"
@@ -60,9 +58,7 @@ def test_shipped_scenario_meets_its_bounds(name, g1):
     if name.startswith("g1_reorient_"):
         assert s["min_capsule_distance_all_pairs_m"] >= s["safety_margin_m"] - 1e-3  # every pair, not only listed
         assert s["stroke_cycles"] >= 2 and s["time_to_within_1_deg_s"] is not None
-        within_s = {"g1_reorient_pitch_180": 8.5, "g1_reorient_roll_180": 13.0, "g1_reorient_yaw_360": 8.5,
-                    "g1_reorient_combined": 8.0}[name]  # the issue asks 8 s: met by the combined target only
-        assert s["time_to_within_1_deg_s"] <= within_s, s["time_to_within_1_deg_s"]
+        assert s["time_to_within_1_deg_s"] <= 8.0, s["time_to_within_1_deg_s"]  # from rest, to < 1 deg
     if name == "g1_reorient_yaw_360":
         assert s["net_turn_deg"][2] > 340.0, s["net_turn_deg"]  # a full revolution, not standing still
     if name in TASK_BOUNDS:

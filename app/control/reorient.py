@@ -39,6 +39,8 @@ class ReorientSettings:
     ramp_s: float = 0.3  # phase speed ramp from rest to the gait's rate
     scales: tuple[float, ...] = (0.5, 0.75, 1.0)
     approach_speed: float = 1.0  # rad/s, onto a loop's start posture
+    lag_free: float = 0.03  # rad of joint lag behind the stroke before its phase slows down
+    lag_stop: float = 0.1  # rad more lag slows it to a fifth
 
 
 @dataclass
@@ -152,11 +154,14 @@ class ReorientingController(HierarchicalController):
             return False
         return self.mode == "reorient" or bool(self._waypoints) or error > self.rs.reach_angle
 
-    def _best_cycle(self, R: np.ndarray, goal: np.ndarray) -> tuple[Gait, float, float] | None:
-        """The gait and scale leaving the smallest error after one cycle, if that beats stopping now."""
+    def _best_cycle(self, R: np.ndarray, goal: np.ndarray,
+                    full: bool | None = None) -> tuple[Gait, float, float] | None:
+        """The gait and scale leaving the smallest error after one cycle, if that beats stopping now (`full`: full
+        strokes only, on the way to a further target; default: while waypoints remain)."""
         E = R.T @ goal
         best = None
-        scales = (1.0,) if self._waypoints else self.rs.scales  # on the way to a further target, full strokes
+        full = bool(self._waypoints) if full is None else full
+        scales = (1.0,) if full else self.rs.scales
         for g in self.gaits:
             for k in scales:
                 ratio = g.rotation_at_scale(k) / g.rotation[g.axis]
@@ -193,7 +198,12 @@ class ReorientingController(HierarchicalController):
         self.plan.cycles_left = max(1, round(angle_left / max(per_cycle, 1e-6)))
         self.plan.time_left_s = self.plan.cycles_left * g.period_at_scale(k) + 2.0
         R_next = R @ pin.exp3(g.rotation * (g.rotation_at_scale(k) / g.rotation[g.axis]))
-        follow = self._best_cycle(R_next, goal)
+        waypoints = list(self._waypoints)  # where the robot will be heading after this cycle
+        while waypoints and _angle(R_next, waypoints[0]) < self.rs.waypoint_angle:
+            waypoints.pop(0)
+        goal_next = waypoints[0] if waypoints else self._goal
+        finishing = not waypoints and _angle(R_next, goal_next) <= self.rs.finish_angle
+        follow = None if finishing else self._best_cycle(R_next, goal_next, full=bool(waypoints))
         self._last_cycle = follow is None or follow[0] is not g
 
     def _finish(self, q) -> None:
@@ -220,6 +230,10 @@ class ReorientingController(HierarchicalController):
             return
         omega = 2.0 * np.pi / g.period_at_scale(k)
         accel = omega / self.rs.ramp_s
+        # Path following: the rotation is the path's, not the timing's, so when the joints fall behind the stroke
+        # (limits and dampers binding) the phase slows down instead of the loop shrinking.
+        lag = float(np.max(np.abs(self.stroke.q_ref - q[7:])))
+        omega *= float(np.clip(1.0 - (lag - self.rs.lag_free) / self.rs.lag_stop, 0.2, 1.0))
         remaining = 2.0 * np.pi - self._phi
         if self._last_cycle and self._phi_dot**2 / (2.0 * accel) >= remaining:
             self._phi_dot = max(0.0, self._phi_dot - accel * dt) if remaining > 1e-9 else 0.0
