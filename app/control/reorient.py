@@ -7,7 +7,8 @@ re-plans from the measured orientation: the gait and amplitude whose net rotatio
 measured offline) leaves the smallest error to the current waypoint, or, once the error is within reach, the
 one-shot task (level 1 orientation, level 2 posture back to `q_d`) finishes. A cycle is run with its phase
 speed ramped up from rest and down to rest at its end when the next one uses another gait: the rotation of a
-closed loop depends on its path only, not on its timing.
+closed loop depends on its path only, not on its timing. For the same reason the phase slows down when the
+joints lag behind the stroke (limits and dampers binding): the loop keeps its shape, and its rotation.
 
 Rotations larger than 180 deg about one axis (a 360 deg yaw is the identity as a matrix) are given as waypoints
 (`orientation_waypoints`): each is a rotation matrix less than 180 deg from the previous one.

@@ -1,12 +1,13 @@
 """Finding gaits offline: the loop that turns the base most per cycle about one body axis, under the hard limits.
 
-Variables: the cosine and sine coefficients of the joints the robot's `[gaits]` table names, at a fixed period
-`T`. Maximised: the rotation per cycle about the axis, `direction * r_axis`, less a penalty on the rotation about
-the other two axes. Constraints (SLSQP, started from a small collision-free loop, so the search stays on the
-feasible side as a barrier method would): each joint's amplitude within what its velocity and acceleration limits
-allow at `T` (`A_j <= margin min(v_max / w, a_max / w^2)`); every joint within its range (with its margin) all
-along the loop; every non-adjacent capsule pair on bodies that move relative to each other (all of them, not
-only the controller's listed pairs) at least `d_s + clearance` apart at `samples` phases along the loop, checked
+Variables: the cosine and sine coefficients of the joints the robot's `[gaits]` table names, at a period `T`
+(each of the robot's `periods_s` in turn; the fastest gait in deg/s is kept). Maximised: the rotation per cycle
+about the axis, `direction * r_axis`, less a penalty on the rotation about the other two axes. Constraints
+(SLSQP, started from a small collision-free loop, so the search stays on the feasible side as a barrier method
+would): each joint's amplitude within what its velocity and acceleration limits allow at `T`
+(`A_j <= margin min(v_max / w, a_max / w^2)`); every joint within its range (with its margin) all along the loop;
+every non-adjacent capsule pair on bodies that move relative to each other (all of them, not only the
+controller's listed pairs) at least `d_s + clearance` apart at `samples` phases along the loop, checked
 afterwards at 4x as many phases.
 """
 
