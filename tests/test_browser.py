@@ -277,14 +277,9 @@ def test_dynamic_simulation_and_rendered_camera_chosen_from_the_page(app, page):
     wait_status(page, "Camera", lambda v: v == "all 4 markers found", timeout=20)
     field(page, "Target yaw (deg)").fill("10")
     wait_until(lambda: abs(np.degrees(app.loop.latest().goal_rpy[2]) - 10.0) < 1e-9, timeout=10, what="the goal")
-    for _ in range(3):  # a click while the panel re-renders (the loop just rebuilt its camera) can be lost
-        page.get_by_role("button", name="Start").click()
-        try:
-            wait_until(lambda: app.loop.latest().run_state == "running", timeout=5, what="running")
-            break
-        except AssertionError:
-            continue
-    assert app.loop.latest().run_state == "running", app.loop.latest().message
+    page.get_by_role("button", name="Start").click()
+    time.sleep(1.0)
+    assert app.loop.latest().run_state == "running", app.loop.latest().message  # a failed step pauses, and says
     wait_status(page, "Orientation error (deg)", lambda v: float(v) < 1.0, timeout=60)
     gap = wait_status(page, "Dynamic vs prediction (deg)", lambda v: v != "-", timeout=10)
     assert 0.0 <= float(gap) < 0.05

@@ -151,6 +151,12 @@ def test_dynamic_simulation_and_rendered_camera_switched_in_a_session(g1):
     session = TeleopSession(default_scenario("g1"), robot=g1)
     with pytest.raises(ConfigError, match="Simulation"):
         session.apply(cmd.SetSimulation("quantum"))
+    session.apply(cmd.SetOrientationTarget((0.0, 0.0, -10 * DEG)))  # first a kinematic motion, then a switch
+    session.apply(cmd.Start())
+    run(session, 100)
+    session.apply(cmd.Stop())
+    while session.run_state != "paused":
+        session.advance()
     assert session.apply(cmd.SetSimulation("dynamic")) == "simulation dynamic"
     session.apply(cmd.SetOrientationTarget((0.0, 0.0, 20 * DEG)))
     session.apply(cmd.Start())
@@ -158,7 +164,8 @@ def test_dynamic_simulation_and_rendered_camera_switched_in_a_session(g1):
     snap = session.snapshot()
     assert snap.sim == "dynamic" and snap.q_pred is not None
     assert 0.0 < snap.prediction_gap < np.radians(0.05)
-    assert snap.orientation_error < np.radians(20.0) - 0.1  # it turned, by physics
+    assert session.message == "" or "failed" not in session.message
+    assert snap.orientation_error < np.radians(30.0) - 0.1  # it turned, by physics
     with pytest.raises(ConfigError, match="stop the robot"):
         session.apply(cmd.SetSimulation("kinematic"))
     record = session.step_record()

@@ -58,7 +58,9 @@ class DynamicSimulation:
         mujoco.mj_resetData(self.model, d)
         self.state.to_mujoco(q, v, d.qpos, d.qvel)
         mujoco.mj_forward(self.model, d)
-        self.q, self.v = self.state.from_mujoco(d.qpos, d.qvel)
+        # The state as given, not read back: a round trip renormalises the quaternion in its last bits, and the
+        # caller steps from the `q` it holds.
+        self.q, self.v = np.array(q, dtype=float), np.array(v, dtype=float)
         self.reference = HermiteReference(self.q[7:])
         self.reference.v1 = v[6:].copy()
         self.q_pred = self.q.copy()
