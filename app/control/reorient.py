@@ -124,16 +124,21 @@ class ReorientingController(HierarchicalController):
         dt = self.settings.dt
         self._t += dt
         self._steps += 1
-        watch = self.stroking or self._waypoints or self.mode == "reorient" or self._steps % self.rs.check_every == 0
-        if watch:  # the one-shot task's progress is looked at every few steps: the control step stays lean
-            R = pin.Quaternion(q[3:7]).matrix()
-            goal = self._current_goal(R)
-            if self.stroking:
-                self._advance_stroke(q, R, goal, dt)
-            else:
-                self.orientation.R_des = goal
-                if self._should_stroke(R, goal):
-                    self._start_cycle(q, R, goal)
+        if not (self.stroking or self._waypoints or self.mode == "reorient"):
+            # One-shot: the task's own error, looked at every few steps, says whether it stalls (then strokes
+            # from the next step on); the control step stays as lean as the plain controller's.
+            res = super().step(q, features, hold)
+            if self._steps % self.rs.check_every == 0 and self._should_stroke(None, self._goal, res.task_error):
+                self._start_cycle(q, pin.Quaternion(q[3:7]).matrix(), self._goal)
+            return res
+        R = pin.Quaternion(q[3:7]).matrix()
+        goal = self._current_goal(R)
+        if self.stroking:
+            self._advance_stroke(q, R, goal, dt)
+        else:
+            self.orientation.R_des = goal
+            if self._should_stroke(R, goal):
+                self._start_cycle(q, R, goal)
         return super().step(q, features, hold)
 
     def _current_goal(self, R: np.ndarray) -> np.ndarray:
@@ -141,8 +146,8 @@ class ReorientingController(HierarchicalController):
             self._waypoints.pop(0)
         return self._waypoints[0] if self._waypoints else self._goal
 
-    def _should_stroke(self, R: np.ndarray, goal: np.ndarray) -> bool:
-        error = _angle(R, goal)
+    def _should_stroke(self, R: np.ndarray | None, goal: np.ndarray, error: float | None = None) -> bool:
+        error = _angle(R, goal) if error is None else error
         self._progress.append((self._t, error))
         while self._progress and self._progress[0][0] < self._t - self.rs.stall_s:
             self._progress.pop(0)
