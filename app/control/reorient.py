@@ -40,6 +40,7 @@ class ReorientSettings:
     ramp_s: float = 0.3  # phase speed ramp from rest to the gait's rate
     scales: tuple[float, ...] = (0.5, 0.75, 1.0)
     approach_speed: float = 1.0  # rad/s, onto a loop's start posture
+    finish_time_s: float = 2.0  # the one-shot finish, in the predicted time to target
     lag_free: float = 0.03  # rad of joint lag behind the stroke before its phase slows down
     lag_stop: float = 0.1  # rad more lag slows it to a fifth
 
@@ -196,13 +197,13 @@ class ReorientingController(HierarchicalController):
         self.stroking = True
         self.plan.gait = g.name
         self.plan.phase = "approach" if self._approach else "stroke"
-        self.plan.strokes.append(f"{g.name} x{k:g}")
+        self.plan.strokes = [*self.plan.strokes[-99:], f"{g.name} x{k:g}"]  # the last 100, for a long session
         angle_left = _angle(R, goal) if not self._waypoints else _angle(R, goal) + sum(
             _angle(a, b) for a, b in zip([goal, *self._waypoints[1:]], [*self._waypoints[1:], self._goal],
                                          strict=False))
         per_cycle = abs(g.rotation_at_scale(k))
         self.plan.cycles_left = max(1, round(angle_left / max(per_cycle, 1e-6)))
-        self.plan.time_left_s = self.plan.cycles_left * g.period_at_scale(k) + 2.0
+        self.plan.time_left_s = self.plan.cycles_left * g.period_at_scale(k) + self.rs.finish_time_s
         R_next = R @ pin.exp3(g.rotation * (g.rotation_at_scale(k) / g.rotation[g.axis]))
         waypoints = list(self._waypoints)  # where the robot will be heading after this cycle
         while waypoints and _angle(R_next, waypoints[0]) < self.rs.waypoint_angle:
