@@ -66,7 +66,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f" median -> {args.out}"
     )
     if "kinematic_dynamic_gap_deg" in s:
-        print(f"  dynamics: kinematic/dynamic base gap {s['kinematic_dynamic_gap_deg']:.4f} deg at the end | momentum"
+        print(f"  dynamics: kinematic/dynamic base gap {s['kinematic_dynamic_gap_deg']:.1e} deg at the end | momentum"
               f" drift {s['dynamic_linear_momentum_drift']:.1e} kg m/s, {s['dynamic_angular_momentum_drift']:.1e}"
               f" kg m^2/s")
     if s.get("features_lost"):
@@ -86,12 +86,21 @@ def _cmd_gaits(args: argparse.Namespace) -> int:
     for j in joints:
         if j not in robot.joint_names:
             raise ConfigError("gaits.joints", f"no joint named {j!r} in {args.robot}")
-    search = GaitSearch(joints=joints, seeds=args.seeds, max_iterations=args.iterations, d_s=args.d_s)
+    from app.config.fields import check_float
+
+    seeds = int(check_float("--seeds", args.seeds, minimum=1, maximum=100))
+    iterations = int(check_float("--iterations", args.iterations, minimum=1, maximum=10_000))
+    d_s = check_float("--d-s", args.d_s, minimum=0.0, maximum=0.5)
+    search = GaitSearch(joints=joints, seeds=seeds, max_iterations=iterations, d_s=d_s)
     gaits = []
     for axis in range(3):
         for direction in (1, -1):
-            gaits.append(optimize_gait(robot, axis, direction, search, periods=robot.config.gait_periods,
-                                       log=lambda m: print(m, file=sys.stderr, flush=True)))
+            try:
+                gaits.append(optimize_gait(robot, axis, direction, search, periods=robot.config.gait_periods,
+                                           log=lambda m: print(m, file=sys.stderr, flush=True)))
+            except RuntimeError as e:
+                raise ConfigError("gaits", f"{e}: try more --seeds or --iterations, a smaller --d-s, or other "
+                                           f"[gaits] joints") from None
     print(markdown_table(table_rows(gaits, robot)))
     if not args.dry_run:
         path = library_path(robot)
@@ -348,10 +357,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     gaits = sub.add_parser("gaits", help="find the robot's cyclic gaits (one per body axis and direction) and write "
                                          "robot_models/ROBOT/gaits.toml with its table")
-    gaits.add_argument("robot")
-    gaits.add_argument("--seeds", type=int, default=3, help="local searches per gait and period (the best is kept)")
-    gaits.add_argument("--iterations", type=int, default=150, help="SLSQP iterations per search")
-    gaits.add_argument("--d-s", type=float, default=0.03, help="safety distance every capsule pair keeps (m)")
+    gaits.add_argument("robot", help="a robot of robot_models/ (its robot.toml names the [gaits] joints)")
+    gaits.add_argument("--seeds", type=int, default=3,
+                       help="local searches per gait and period, the best is kept (default 3)")
+    gaits.add_argument("--iterations", type=int, default=150, help="SLSQP iterations per search (default 150)")
+    gaits.add_argument("--d-s", type=float, default=0.03,
+                       help="safety distance every capsule pair keeps, m (default 0.03)")
     gaits.add_argument("--dry-run", action="store_true", help="print the table, write nothing")
     gaits.set_defaults(func=_cmd_gaits)
 

@@ -46,6 +46,8 @@ def write(tmp_path, text, name="s.toml"):
                       'base_rpy_deg = [0, 0, 2]\n[target]'), "changes[1].at_s"),
         (BASE.replace("duration_s = 1.0", "duration_s = 0.001"), "duration_s"),
         (BASE.replace("duration_s = 1.0", "duration_s = 1.0\nmu = 1e300"), "mu"),
+        (BASE.replace('mode = "base_orientation"', 'mode = "reorient"').replace(
+            "base_rpy_deg = [0, 0, 45]", "desired_camera_rpy_deg = [0, 0, 5]"), "target.desired_camera_rpy_deg"),
     ],
 )
 def test_bad_scenario_names_the_key(tmp_path, text, key):
@@ -114,3 +116,11 @@ def test_cli_exits_2_and_writes_nothing(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "app.cli", "run", str(SCENARIOS / "g1_yaw_90.toml"), "--out",
                            str(blocker / "out"), "--set", "duration_s=0.02", "--quiet"], capture_output=True, text=True)
     assert proc.returncode == 2 and "cannot write" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("args, word", [(["--seeds", "0"], "--seeds"), (["--d-s", "-1"], "--d-s"),
+                                        (["--iterations", "0"], "--iterations")])
+def test_gaits_refuses_bad_options_by_name(args, word):
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "gaits", "g1", "--dry-run", *args], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2 and word in proc.stderr and "Traceback" not in proc.stderr, proc.stderr[-500:]

@@ -237,6 +237,9 @@ def _parse_target(t: Table, mode: str, allow_at: bool = False) -> Target:
     if allow_at:
         t.raw("at_s")
     if is_orientation(mode):
+        for vs_key in ("desired_camera_rpy_deg", "desired_image_points"):
+            if t.has(vs_key):
+                raise t.error(vs_key, f'a visual-servoing target: mode = "{mode}" takes base_rpy_deg')
         target = Target(base_rpy=np.radians(t.vector("base_rpy_deg", 3)))
     else:
         has_rpy, has_points = t.has("desired_camera_rpy_deg"), t.has("desired_image_points")
