@@ -9,8 +9,7 @@ import pytest
 
 from app.gaits.library import load_library
 from app.gaits.loop import Holonomy
-from app.gaits.optimize import non_adjacent_pairs
-from app.model.capsules import CapsuleSet
+from app.model.capsules import CapsuleSet, non_adjacent_pairs
 from app.model.robot_model import RobotModel
 
 ROBOTS = ("g1", "talos")

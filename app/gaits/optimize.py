@@ -14,7 +14,6 @@ afterwards at 4x as many phases.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import time
 from dataclasses import dataclass
 
@@ -23,7 +22,7 @@ import pinocchio as pin
 from scipy.optimize import minimize
 
 from app.gaits.loop import AXES, Gait, Holonomy, shortest_period
-from app.model.capsules import CapsuleSet
+from app.model.capsules import CapsuleSet, non_adjacent_pairs
 
 
 @dataclass(frozen=True)
@@ -39,17 +38,6 @@ class GaitSearch:
     initial_amplitude: float = 0.05
     limit_margin: float = 0.95  # of the velocity and acceleration limits
     period: float = 1.26  # s
-    free_center: bool = False  # the loop's centre posture a variable too (entered from q_d): no faster on G1
-
-
-def non_adjacent_pairs(robot) -> tuple[tuple[str, str], ...]:
-    """Every pair of capsules on bodies that move relative to each other, except those that touch by construction
-    (the robot data's adjacent pairs)."""
-    cfg, model = robot.config, robot.model
-    adjacent = {frozenset(p) for p in cfg.adjacent_pairs}
-    body = {c.name: model.frames[model.getFrameId(c.frame)].parentJoint for c in cfg.capsules}
-    return tuple((a, b) for a, b in itertools.combinations(cfg.capsule_names(), 2)
-                 if frozenset((a, b)) not in adjacent and body[a] != body[b])
 
 
 class LoopEvaluator:
@@ -70,32 +58,21 @@ class LoopEvaluator:
         m = len(self.index)
         c = np.zeros(self.robot.n)
         s = np.zeros(self.robot.n)
-        c[self.index], s[self.index] = x[:m], x[m:2 * m]
+        c[self.index], s[self.index] = x[:m], x[m:]
         return c, s
-
-    def loop_center(self, x: np.ndarray) -> np.ndarray:
-        m = len(self.index)
-        center = self.center.copy()
-        if len(x) > 2 * m:
-            center[self.index] += x[2 * m:]
-        return center
 
     def path(self, x: np.ndarray):
         c, s = self.coefficients(x)
-        center = self.loop_center(x)
-        return lambda phi: center + c * (np.cos(phi) - 1.0) + s * np.sin(phi)
+        return lambda phi: self.center + c * (np.cos(phi) - 1.0) + s * np.sin(phi)
 
     def rotation(self, x: np.ndarray) -> np.ndarray:
         return self.holonomy.rotation(self.path(x))
 
     def distances(self, x: np.ndarray, samples: int) -> np.ndarray:
-        """samples x pairs distances along the loop, and along the straight entry from q_d to its centre."""
+        """samples x pairs distances along the loop."""
         path = self.path(x)
-        postures = [path(phi) for phi in np.linspace(0.0, 2.0 * np.pi, samples, endpoint=False)]
-        center = self.loop_center(x)
-        postures += [self.center + k * (center - self.center) for k in (0.25, 0.5, 0.75)]
         out = []
-        for posture in postures:
+        for posture in (path(phi) for phi in np.linspace(0.0, 2.0 * np.pi, samples, endpoint=False)):
             self.q[7:] = posture
             pin.forwardKinematics(self.robot.model, self.data, self.q)
             a, b = self.capsules.world_segments(self.data)
@@ -121,7 +98,7 @@ class LoopEvaluator:
         c, s = self.coefficients(x)
         A = np.hypot(c, s)
         lim = self.robot.limits
-        mid = self.loop_center(x) - c
+        mid = self.center - c
         i = self.index
         return np.concatenate([(mid - A - lim.q_lower)[i], (lim.q_upper - mid - A)[i]])
 
@@ -166,7 +143,7 @@ def _optimize_at_period(robot, axis: int, direction: int, search: GaitSearch, lo
     best = None
     for seed in range(search.seeds):
         t0 = time.perf_counter()
-        x0 = rng.normal(scale=search.initial_amplitude, size=(3 if search.free_center else 2) * m)
+        x0 = rng.normal(scale=search.initial_amplitude, size=2 * m)
         for _ in range(20):  # a collision-free, in-range start
             if np.min(collision(x0)) > 0 and np.min(margins(x0)) > 0:
                 break
@@ -196,7 +173,7 @@ def _optimize_at_period(robot, axis: int, direction: int, search: GaitSearch, lo
 def make_gait(ev: LoopEvaluator, axis: int, direction: int, x: np.ndarray) -> Gait:
     """The loop as stored: its rotation integrated finely (the search's 32 segments are 0.6 % off)."""
     c, s = ev.coefficients(x)
-    center = ev.loop_center(x)
+    center = ev.center
     fine = Holonomy(ev.robot, 512)
     rotation = fine.rotation(ev.path(x))
     scales = []
@@ -205,6 +182,6 @@ def make_gait(ev: LoopEvaluator, axis: int, direction: int, x: np.ndarray) -> Ga
         scales.append((scale, float(r[axis])))
     return Gait(
         name=f"{AXES[axis]}{'+' if direction > 0 else '-'}", axis=axis, direction=direction, period=ev.period(x),
-        center=center, c=c, s=s, rotation=rotation,
+        center=center.copy(), c=c, s=s, rotation=rotation,
         min_distance=float(ev.distances(x, 720).min()), scale_rotation=tuple(scales),
     )

@@ -7,6 +7,7 @@ batched numpy segment-segment distance (the offline tools' path, and a check on 
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from operator import attrgetter
 
@@ -168,3 +169,13 @@ class CapsuleSet:
         rows = np.concatenate([self._nearest_1[k]() for k in index] + [self._nearest_2[k]() for k in index]
                                + normals + normals).reshape(-1, 3)
         return rows[: 2 * len(index)], rows[2 * len(index) :]
+
+
+def non_adjacent_pairs(robot) -> tuple[tuple[str, str], ...]:
+    """Every pair of capsules on bodies that move relative to each other, except those that touch by construction
+    (the robot data's adjacent pairs)."""
+    cfg, model = robot.config, robot.model
+    adjacent = {frozenset(p) for p in cfg.adjacent_pairs}
+    body = {c.name: model.frames[model.getFrameId(c.frame)].parentJoint for c in cfg.capsules}
+    return tuple((a, b) for a, b in itertools.combinations(cfg.capsule_names(), 2)
+                 if frozenset((a, b)) not in adjacent and body[a] != body[b])

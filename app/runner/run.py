@@ -20,7 +20,7 @@ from app.config.robot import CameraConfig
 from app.config.scenario import Scenario, Target
 from app.control.factory import make_controller
 from app.model.camera import FeatureMeasurement
-from app.model.capsules import CapsuleSet
+from app.model.capsules import CapsuleSet, non_adjacent_pairs
 from app.model.robot_model import RobotModel
 from app.record.records import StepRecord
 from app.runner.metrics import limit_excess, limit_violations, max_reversals_in_window, velocity_reversals_per_s
@@ -50,8 +50,6 @@ class ScenarioRunner:
         self.robot = robot or RobotModel.load(scenario.robot)
         cfg = self.robot.config
         self.capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
-        from app.gaits.optimize import non_adjacent_pairs
-
         self.all_pairs = CapsuleSet(self.robot.model, cfg.capsules, non_adjacent_pairs(self.robot))
         self._pairs_data = self.robot.model.createData()
         self.sim = make_simulation(scenario.sim, self.robot, scenario.physics_dt)

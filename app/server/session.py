@@ -234,10 +234,15 @@ class TeleopSession:
                                             "rest and jump)")
         self.controller = make_controller(c.name, self.robot, self.capsules, self.settings, self.mode)
         self.controller_name = c.name
+        self._restart_at_rest()
+        return f"controller {c.name}"
+
+    def _restart_at_rest(self) -> None:
+        """After a controller or simulation switch (at rest): the controller starts from `v = 0`, and the
+        targets it tracks from where the robot is; the operator's goals stay."""
         self.controller.reset(self.q, self.features if self.mode == "visual_servoing" else None)
         self.R_cmd = self.base_rotation().copy()
         self.s_cmd = self.features.s.copy()
-        return f"controller {c.name}"
 
     def _on_SetSimulation(self, c: cmd.SetSimulation) -> str:
         if c.name not in SIMULATIONS:
@@ -250,9 +255,7 @@ class TeleopSession:
         self.sim.reset(self.q)
         self.sim_name = c.name
         self.v = np.zeros_like(self.v)
-        self.controller.reset(self.q, self.features if self.mode == "visual_servoing" else None)
-        self.R_cmd = self.base_rotation().copy()
-        self.s_cmd = self.features.s.copy()
+        self._restart_at_rest()
         return f"simulation {c.name}"
 
     def _on_SetFeatureSource(self, c: cmd.SetFeatureSource) -> str:
