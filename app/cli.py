@@ -287,7 +287,11 @@ def _cmd_export(args: argparse.Namespace) -> int:
         raise ConfigError("--out", f"cannot write {args.out}: {e.strerror or e}") from None
     except ValueError as e:
         raise ConfigError("--html-rate", str(e)) from None
+    except RuntimeError as e:
+        raise ConfigError("--html", str(e)) from None
     print(f"{args.file}: {len(rec.steps)} steps -> {len(written)} files in {args.out}")
+    if args.html:
+        print(f"3D replay: open {Path(args.out) / 'replay' / 'replay.html'} in a browser (it plays offline)")
     return 0
 
 

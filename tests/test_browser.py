@@ -325,6 +325,14 @@ def test_replay_a_recording_in_the_browser(browser, tmp_path):
         replay.close()
 
 
+def _playback_time(pg) -> float | None:
+    """The player's time field (the first input of its playback bar), or None before it shows."""
+    try:
+        return float(pg.locator("input").first.input_value(timeout=500))
+    except Exception:
+        return None
+
+
 def test_the_exported_html_replay_plays_offline(browser, tmp_path):
     import functools
     import http.server
@@ -340,6 +348,27 @@ def test_the_exported_html_replay_plays_offline(browser, tmp_path):
     assert main(["export", str(path), "--out", str(out), "--html", "--html-rate", "10"]) == 0
     replay = out / "replay"
     assert (replay / "recording.viser").stat().st_size > 10_000 and (replay / "index.html").exists()
+    alone = tmp_path / "elsewhere" / "replay.html"
+    alone.parent.mkdir()
+    (replay / "replay.html").rename(alone)
+
+    context = browser.new_context(viewport=VIEWPORT)
+    pg = context.new_page()
+    errors: list[str] = []
+    fetched: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.on("request", lambda r: fetched.append(r.url) if not r.url.startswith("data:") else None)
+    pg.goto(alone.as_uri())
+    wait_until(lambda: (_playback_time(pg) or 0.0) > 0.5, timeout=60, what="the standalone replay playing")
+    t1 = _playback_time(pg)
+    time.sleep(0.6)
+    t2 = _playback_time(pg)
+    assert t2 is not None and t1 is not None and t2 > t1, (t1, t2)
+    assert errors == [], errors
+    assert [u.split("?")[0] for u in fetched] == [alone.as_uri()], f"the page fetched {fetched}"
+    pg.screenshot(path=str(ARTIFACTS / "06_html_replay.png"))
+    context.close()
+
     requested: list[str] = []
 
     class Handler(http.server.SimpleHTTPRequestHandler):
@@ -351,16 +380,14 @@ def test_the_exported_html_replay_plays_offline(browser, tmp_path):
     try:
         context = browser.new_context(viewport=VIEWPORT)
         pg = context.new_page()
-        errors: list[str] = []
         external: list[str] = []
         pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.on("request", lambda r: external.append(r.url) if "127.0.0.1" not in r.url else None)
+        pg.on("request", lambda r: external.append(r.url) if not r.url.startswith(("http://127.0.0.1", "data:"))
+              else None)
         pg.goto(f"http://127.0.0.1:{httpd.server_address[1]}/?playbackPath=recording.viser")
         wait_until(lambda: any("recording.viser" in p for p in requested), timeout=20, what="the player's fetch")
-        pg.locator("canvas").first.wait_for(timeout=30_000)
-        time.sleep(2.0)
+        wait_until(lambda: (_playback_time(pg) or 0.0) > 0.5, timeout=60, what="the served replay playing")
         assert errors == [] and external == [], (errors, external)
-        pg.screenshot(path=str(ARTIFACTS / "06_html_replay.png"))
         context.close()
     finally:
         httpd.shutdown()

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
@@ -150,6 +151,53 @@ def test_writer_output_is_plain_json_on_named_topics(tmp_path):
     assert COMMAND_TOPIC != STEP_TOPIC
 
 
+def _violations(value, schema: dict, where: str = "") -> list[str]:
+    """What of a JSON value breaks a JSON schema (the parts Foxglove's schemas use: type, properties,
+    required, minimum, maximum)."""
+    kinds = {"object": dict, "string": str, "array": list, "boolean": bool}
+    kind = schema.get("type")
+    if kind in ("number", "integer"):
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if kind == "integer":
+            ok = ok and float(value).is_integer()
+        if not ok:
+            return [f"{where}: {value!r} is not {kind}"]
+        low, high = schema.get("minimum", -float("inf")), schema.get("maximum", float("inf"))
+        return [] if low <= value <= high else [f"{where}: {value} outside [{low}, {high}]"]
+    if kind in kinds and not isinstance(value, kinds[kind]):
+        return [f"{where}: {value!r} is not {kind}"]
+    out = [f"{where}.{k}: missing" for k in schema.get("required", []) if k not in value]
+    for key, sub in schema.get("properties", {}).items():
+        if isinstance(value, dict) and key in value:
+            out += _violations(value[key], sub, f"{where}.{key}")
+    return out
+
+
+def test_tf_is_a_foxglove_frame_transform_channel(recorded):
+    """Foxglove's 3D panel reads `/tf` by its schema name and JSON: every message meets Foxglove's published
+    schema, stamped with its log time, and carries the recorded base pose."""
+    from mcap.reader import make_reader
+
+    from app.record.mcap_file import TF_SCHEMA
+
+    official = json.loads((Path(__file__).parent / "data" / "foxglove.FrameTransform.json").read_text())
+    assert TF_SCHEMA == official
+    steps = read_recording(recorded).steps
+    n = 0
+    with open(recorded, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(topics=[TF_TOPIC]):
+            assert (schema.name, schema.encoding, channel.message_encoding) == (
+                "foxglove.FrameTransform", "jsonschema", "json")
+            tf = json.loads(message.data)
+            assert _violations(tf, json.loads(schema.data)) == []
+            assert tf["timestamp"]["sec"] * 1_000_000_000 + tf["timestamp"]["nsec"] == message.log_time
+            q = steps[n].q
+            assert [tf["translation"][k] for k in "xyz"] + [tf["rotation"][k] for k in "xyzw"] == q[:7]
+            n += 1
+    assert n == len(steps) == 3000
+    assert _violations({"timestamp": {"sec": 1, "nsec": -1}}, official) != []
+
+
 def test_a_recording_started_mid_session_replays_from_its_prelude(tmp_path):
     from app.server import commands as cmd
     from app.server.loop import LoopProcess, LoopSpec
@@ -225,3 +273,29 @@ def test_a_corrupted_file_reads_its_good_part_without_crashing(recorded, tmp_pat
     assert not rec.complete and rec.problem
     assert 0 < len(rec.steps) < len(full.steps)
     assert verify(rec).identical, "the steps before the damage replay identically"
+
+
+def test_the_replay_player_in_static_is_the_installed_viser_client():
+    """The exported 3D replay plays `.viser` files written by the installed viser: its player must be the same
+    build (after a viser upgrade, static/replay/README.md says what to copy)."""
+    from importlib import resources
+
+    from app.ui.html_export import PLAYER
+
+    installed = resources.files("viser") / "client" / "build" / "index.html"
+    assert PLAYER.read_bytes() == installed.read_bytes(), f"{PLAYER} is not the installed viser's client build"
+
+
+def test_the_standalone_replay_page_carries_the_recording():
+    import base64
+    import re
+
+    from app.ui.html_export import EMBED_SCRIPT, PLAYER, standalone_page
+
+    recording = bytes(range(256)) * 40
+    page = standalone_page(PLAYER.read_text(encoding="utf-8"), recording)
+    embedded = re.search(r'<script id="orbit-recording" type="application/octet-stream">([^<]*)</script>', page)
+    assert embedded and base64.b64decode(embedded.group(1)) == recording
+    assert page.index(EMBED_SCRIPT.read_text(encoding="utf-8")) < page.index("<script data-p=")
+    with pytest.raises(RuntimeError, match="not viser's player"):
+        standalone_page("<html>nothing</html>", recording)

@@ -60,16 +60,8 @@ COMMAND_SCHEMA = {
         "ok": {"type": "boolean"}, "message": {"type": "string"},
     },
 }
-TF_SCHEMA = {  # foxglove.FrameTransform, JSON encoding
-    "title": "foxglove.FrameTransform",
-    "type": "object",
-    "properties": {
-        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
-        "parent_frame_id": {"type": "string"}, "child_frame_id": {"type": "string"},
-        "translation": {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}},
-        "rotation": {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}},
-    },
-}
+# Foxglove's own JSON schema, as @foxglove/schemas 2.1.0 publishes it (MIT), so its 3D panel takes `/tf` as it is.
+TF_SCHEMA = json.loads((Path(__file__).parent / "schemas" / "foxglove.FrameTransform.json").read_text())
 
 
 class RecordingError(ValueError):

@@ -1,15 +1,17 @@
-"""The 3D part of `orbit-teleop export --html`: the recorded motion as a viser scene recording (`.viser`) with
-viser's offline player beside it (`index.html`, copied from the installed viser so the two always match).
+"""The 3D part of `orbit-teleop export --html`: the recorded motion as a viser scene recording, played by viser's
+offline player from `static/replay/`.
 
-The scene grows by ~0.5 MB per second at 30 Hz, so frames are taken at `rate_hz` over [`start_s`, `end_s`].
-Browsers do not let a page read a file next to it from `file://`, so the player is opened through any local
-static server: `python -m http.server -d DIR`, then `http://localhost:8000/?playbackPath=recording.viser`.
+`replay.html` is standalone: the player, the recording (base64) and `embed.js`, which hands the recording to
+the player in place of a fetch, so it opens from `file://` and plays offline. `recording.viser` and `index.html`
+(the bare player) are there too, for serving a long recording instead of embedding it. The scene grows by ~0.5 MB
+per second at 30 Hz, so frames are taken at `rate_hz` over [`start_s`, `end_s`].
 """
 
 from __future__ import annotations
 
-import shutil
-from importlib import resources
+import base64
+import contextlib
+import io
 from pathlib import Path
 
 import numpy as np
@@ -23,11 +25,18 @@ from app.record.mcap_file import Recording
 from app.server.snapshot import CapsuleView
 from app.ui.capsule_view import CapsuleLayer
 from app.ui.robot_view import RobotView
-from app.ui.world_view import add_goal_frame, add_world, free_port
+from app.ui.world_view import VIEWER_POSITION, add_goal_frame, add_world, free_port
+
+PLAYER_DIR = Path(__file__).resolve().parents[2] / "static" / "replay"
+PLAYER = PLAYER_DIR / "viser_player.html"
+EMBED_SCRIPT = PLAYER_DIR / "embed.js"
 
 
 def write_html_replay(rec: Recording, out: Path, rate_hz: float = 15.0, start_s: float = 0.0,
                       end_s: float | None = None) -> list[Path]:
+    for asset in (PLAYER, EMBED_SCRIPT):
+        if not asset.is_file():
+            raise RuntimeError(f"the 3D replay player is incomplete: {asset} is missing (see static/replay/README.md)")
     t = np.array([s.t for s in rec.steps])
     end_s = float(t[-1]) if end_s is None else min(end_s, float(t[-1]))
     if not 0 < rate_hz <= 100 or start_s >= end_s:
@@ -37,9 +46,12 @@ def write_html_replay(rec: Recording, out: Path, rate_hz: float = 15.0, start_s:
     data = robot.model.createData()
     settings = rec.metadata.get("settings", {})
     d_s, d_act = float(settings.get("d_s", 0.03)), float(settings.get("d_activation", 0.15))
-    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    with contextlib.redirect_stdout(io.StringIO()):  # viser prints its address panel, meaningless here
+        server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
         add_world(server)
+        server.initial_camera.position = VIEWER_POSITION
+        server.initial_camera.look_at = (0.0, 0.0, 0.0)
         view = RobotView(server, robot)
         q0 = np.asarray(rec.steps[0].q)
         capsules = CapsuleLayer(server, CapsuleView.at(caps, robot.model, data, q0, d_act))
@@ -61,14 +73,28 @@ def write_html_replay(rec: Recording, out: Path, rate_hz: float = 15.0, start_s:
         recording = out / "recording.viser"
         recording.write_bytes(serializer.serialize())
     finally:
-        server.stop()
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()
+    player_html = PLAYER.read_text(encoding="utf-8")
     player = out / "index.html"
-    with resources.as_file(resources.files("viser") / "client" / "build" / "index.html") as src:
-        shutil.copyfile(src, player)
+    player.write_text(player_html, encoding="utf-8")
+    standalone = out / "replay.html"
+    standalone.write_text(standalone_page(player_html, recording.read_bytes()), encoding="utf-8")
     readme = out / "README.txt"
     what = f"{rec.metadata.get('kind')} on {rec.metadata.get('robot')}"
     readme.write_text(f"3D replay of {what}, {start_s:g}-{end_s:g} s at {rate_hz:g} Hz.\n"
-                      "Open it offline with a local static server:\n"
+                      "Open replay.html in a browser: it holds the player and the recording, and plays offline.\n"
+                      "Or serve the bare player and the recording file:\n"
                       f"  python -m http.server -d {out} 8000\n"
                       "  then http://localhost:8000/?playbackPath=recording.viser\n")
-    return [recording, player, readme]
+    return [standalone, recording, player, readme]
+
+
+def standalone_page(player_html: str, recording: bytes) -> str:
+    """The player with the recording and the script that feeds it to the player, ahead of the player's own."""
+    if "<head>" not in player_html:
+        raise RuntimeError(f"{PLAYER} has no <head>: not viser's player (see static/replay/README.md)")
+    embedded = (f'<script id="orbit-recording" type="application/octet-stream">'
+                f'{base64.b64encode(recording).decode("ascii")}</script>'
+                f'<script>{EMBED_SCRIPT.read_text(encoding="utf-8")}</script>')
+    return player_html.replace("<head>", "<head>" + embedded, 1)
