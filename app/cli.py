@@ -135,7 +135,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return 0
     from app.bench import run_benchmark
 
-    report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends)
+    if args.rounds < 1:
+        raise ConfigError("--rounds", f"at least 1 run of each controller, got {args.rounds}")
+    report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends, rounds=args.rounds)
     if args.json:
         print(json.dumps(report, indent=2))
     return 0
@@ -315,6 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--steps", type=int, default=1500, help="control steps per measurement (>= 1000)")
     bench.add_argument("--robot", default="g1")
+    bench.add_argument("--rounds", type=int, default=4,
+                       help="runs of each controller, in ABBA order, for orientation_ratio_vs_placo")
     bench.add_argument("--backends", nargs="*", default=None, help="QP back-ends to time (default: all installed)")
     bench.add_argument("--loop", action="store_true",
                        help="time the server loop's period instead (100 and 500 Hz, without and with a browser)")

@@ -136,7 +136,8 @@ def test_timed_target_changes_are_applied_at_their_step(tmp_path, g1):
 
 
 def test_bench_json_has_the_figures_the_readme_quotes(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "app.cli", "bench", "--json", "--steps", "1000", "--backends", "daqp"],
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "bench", "--json", "--steps", "1000", "--backends", "daqp",
+                           "--rounds", "2"],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
@@ -148,3 +149,4 @@ def test_bench_json_has_the_figures_the_readme_quotes(tmp_path):
         report["orientation_step_ms_median"] / report["placo_orientation_step_ms_median"])
     assert set(report["split_ms_median"]["visual_servoing"]) == {"kinematics", "collision", "tasks", "qp"}
     assert report["backends"]["daqp"]["visual_servoing"]["qp_failures"] == 0
+    assert report["ratio_rounds"] == 2 and report["lean_loop"]["orientation_ratio_vs_placo"] > 0

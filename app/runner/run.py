@@ -82,7 +82,8 @@ class ScenarioRunner:
         """The board's corners projected at `q` (the ground truth; the controller may see rendered ones)."""
         return self.world.features(q)
 
-    def _apply_target(self, target) -> None:
+    def apply_target(self, target) -> None:
+        """Hand the controller a target of `self.targets` (with its waypoints, for a turn beyond 180 deg)."""
         self.target = target
         if is_orientation(self.scenario.mode):
             waypoints = self.waypoints.get(id(target), [])
@@ -138,7 +139,7 @@ class ScenarioRunner:
             s_hist[0] = features.s
         for k in range(steps):
             if k in changes:
-                self._apply_target(changes[k])
+                self.apply_target(changes[k])
                 err[k] = self._error(q, features)  # the error the controller acts on at this step
             t0 = time.perf_counter()
             res = self.controller.step(q, features) if vs else self.controller.step(q)
