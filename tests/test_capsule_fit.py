@@ -83,18 +83,23 @@ def test_listed_pairs_clear_at_q_d(robot):
 
 
 def test_adjacent_pairs_are_neighbours(robot):
-    """Unconstrained pairs are bodies next to each other in the capsule tree (or always close), and every pair
-    on different bodies is either listed, adjacent or recorded as far."""
+    """Unconstrained pairs are in contact by construction: bodies next to each other in the capsule tree that touch
+    at q_d or in every sample (or any pair always close); every pair on different bodies is either listed,
+    adjacent or recorded as far."""
     cfg = robot.config
     caps = _capsule_set(robot)
     joint = dict(zip(caps.names, caps.joint_ids, strict=True))
     bodies = set(caps.joint_ids.tolist())
     report = read_toml(cfg.directory / "capsules.toml")["report"]
+    adjacent = CapsuleSet(robot.model, cfg.capsules, cfg.adjacent_pairs)
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, robot.q_d)
+    at_q_d = dict(zip(adjacent.pair_names, adjacent.distances(*adjacent.world_segments(data)).d, strict=True))
     for a, b in cfg.adjacent_pairs:
         entry = report["adjacent"][f"{a}/{b}"]
         neighbours = not capsule_fit._path_bodies(robot.model, joint[a], joint[b]) & bodies
         if entry["reason"] == "neighbours":
-            assert neighbours and entry["min_m"] < D_S, (a, b)
+            assert neighbours and (at_q_d[f"{a}/{b}"] < D_S or entry["max_m"] < D_S), (a, b)
         else:
             assert entry["reason"] == "always close" and entry["max_m"] < report["threshold_m"], (a, b)
     n = len(caps.names)

@@ -195,7 +195,7 @@ class PairReport:
     kind: list[str]  # "kept", "adjacent", "far"
     chain: np.ndarray  # joints between the two bodies along the kinematic tree
     neighbours: np.ndarray  # bodies next to each other in the tree of capsule bodies
-    reason: list[str]  # why a pair is adjacent: "neighbours" (touch in range) or "always close"; "" otherwise
+    reason: list[str]  # why adjacent: "neighbours" (touch at q_d or in every sample), "always close"; else ""
     refined: int = 0  # pairs brought under the threshold by local descent only
     same_body: int = 0
     samples: int = 0
@@ -834,11 +834,12 @@ def propose_pairs(robot: RobotModel, fitted: list[FittedCapsule], n_samples: int
                   rng: np.random.Generator, d_s: float = 0.03, refine_band: float = 0.25) -> PairReport:
     """Sample the joint ranges and sort every pair of capsules on different bodies into kept / adjacent / far.
 
-    Adjacent (not constrained): two bodies next to each other in the tree of capsule bodies (nothing but
-    capsule-less links in between: a thigh and the pelvis across the hip) that come closer than `d_s` somewhere
-    in range, and, as a safety net, any pair closer than `threshold` in every sample (in contact by
-    construction). A constraint on these would only lock the joints between them. Kept: every other pair that
-    comes closer than `threshold` in a sample or after a local descent from its closest sample. Far: the rest.
+    Adjacent (not constrained): pairs in contact by construction, which a constraint would only lock: two bodies
+    next to each other in the tree of capsule bodies (nothing but capsule-less links in between: a thigh and the
+    pelvis across the hip) that touch (closer than `d_s`) at `q_d` or in every sample, and, as a safety net, any
+    pair closer than `threshold` in every sample. Kept: every other pair that comes closer than `threshold` in a
+    sample or after a local descent from its closest sample, neighbours that touch only in part of their range
+    included (an arm reaching across the chest to the other half of the torso). Far: the rest.
     """
     model = robot.model
     specs = tuple(f.spec(model) for f in fitted)
@@ -863,7 +864,7 @@ def propose_pairs(robot: RobotModel, fitted: list[FittedCapsule], n_samples: int
     neighbours = np.array([not (_path_bodies(model, joints[i], joints[j]) & bodies) for i, j in index], dtype=bool)
     kind, reason, refined = [], [], 0
     for k in range(len(index)):
-        if neighbours[k] and min_d[k] < d_s:
+        if neighbours[k] and (at_q_d[k] < d_s or max_d[k] < d_s):
             kind.append("adjacent")
             reason.append("neighbours")
             continue
@@ -871,19 +872,13 @@ def propose_pairs(robot: RobotModel, fitted: list[FittedCapsule], n_samples: int
             kind.append("adjacent")
             reason.append("always close")
             continue
-        # Neighbours are adjacent once they touch (d_s); other pairs are kept once they come near (threshold).
-        limit = d_s if neighbours[k] else threshold
-        if limit <= min_d[k] < threshold + refine_band:
+        if threshold <= min_d[k] < threshold + refine_band:
             d_local, _ = descend_distance(robot, caps, index[k], q[closest[k]])
-            if d_local < limit and not neighbours[k]:
+            if d_local < threshold:
                 refined += 1
             min_d[k] = min(min_d[k], d_local)
-        if neighbours[k] and min_d[k] < d_s:
-            kind.append("adjacent")
-            reason.append("neighbours")
-        else:
-            kind.append("kept" if min_d[k] < threshold else "far")
-            reason.append("")
+        kind.append("kept" if min_d[k] < threshold else "far")
+        reason.append("")
     return PairReport(names, index, min_d, max_d, at_q_d, kind, chain, neighbours, reason, refined, same_body,
                       n_samples)
 
@@ -917,7 +912,8 @@ def to_toml(result: FitResult, model: pin.Model, command: str, settings: dict[st
         *[f"  [{_s(pairs.names[k][0])}, {_s(pairs.names[k][1])}]," for k in kept],
         "]",
         "# Not constrained: bodies next to each other in the tree of capsule bodies (only capsule-less links in",
-        "# between) that come closer than d_s in range, and pairs closer than the threshold in every sample.",
+        "# between) that touch (closer than d_s) at q_d or in every sample, and pairs closer than the threshold in",
+        "# every sample: in contact by construction.",
         "adjacent_pairs = [",
         *[f"  [{_s(pairs.names[k][0])}, {_s(pairs.names[k][1])}]," for k in adjacent],
         "]",
@@ -998,8 +994,8 @@ def format_report(result: FitResult, robot: RobotModel, threshold: float, d_s: f
         touching = [k for k in adjacent if p.reason[k] == "neighbours"]
         out.append(f"  pairs: {len(p.names)} sampled over {p.samples} configurations ({p.same_body} same-body "
                    f"pairs not sampled): {len(kept)} kept (closer than {threshold:.3f} m, {p.refined} found by "
-                   f"local descent), {len(adjacent)} adjacent ({len(touching)} neighbours closer than d_s in "
-                   f"range, {len(adjacent) - len(touching)} others always within the threshold), "
+                   f"local descent), {len(adjacent)} adjacent ({len(touching)} neighbours touching at q_d or "
+                   f"in every sample, {len(adjacent) - len(touching)} others always within the threshold), "
                    f"{len(p.select('far'))} far")
         out.append("  adjacent: " + ", ".join('/'.join(p.names[k]) for k in adjacent))
         structural = [k for k in adjacent if not p.neighbours[k]]
@@ -1025,8 +1021,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--samples", type=int, default=2000, help="random configurations for the pair search")
     ap.add_argument("--threshold", type=float, default=0.05, help="m: keep pairs that come closer than this")
     ap.add_argument("--d-s", type=float, default=0.03,
-                    help="m: safety distance: capsule-tree neighbours that come closer are adjacent (not "
-                    "listed); every listed pair must be farther at q_d")
+                    help="m: safety distance: capsule-tree neighbours closer than this at q_d or in every sample "
+                    "are adjacent (not listed); every listed pair must be farther at q_d")
     ap.add_argument("--coverage", type=float, default=FitOptions.coverage,
                     help="fraction of surface samples each capsule must enclose (default 1: every vertex)")
     ap.add_argument("--max-outside", type=float, default=FitOptions.max_outside,
