@@ -25,7 +25,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from app.record.mcap_file import SessionWriter
         from app.record.metadata import session_metadata
 
-        meta = session_metadata("scenario", runner.robot.config, scenario.data, scenario.settings)
+        meta = session_metadata("scenario", runner.robot.config, scenario.data, scenario.settings,
+                                scenario_name=scenario.name)
         try:
             writer = SessionWriter(args.record, meta)
         except OSError as e:
@@ -227,14 +228,22 @@ def _read_recording(path: str, doing: str):
     return rec
 
 
+def _recording_name(rec) -> str:
+    return rec.metadata.get("scenario_name") or rec.metadata.get("kind", "recording")
+
+
 def _cmd_replay(args: argparse.Namespace) -> int:
+    from app.record.mcap_file import RecordingError
     from app.record.verify import verify
 
     rec = _read_recording(args.file, "verifying" if args.verify else "replaying")
     if not args.verify:
         return _replay_in_browser(rec, args)
-    result = verify(rec)
-    print(f"{args.file}: {rec.metadata.get('kind')} on {rec.metadata.get('robot')}, {len(rec.steps)} steps, "
+    try:
+        result = verify(rec)
+    except RecordingError as e:
+        raise ConfigError("FILE", f"{args.file}: cannot verify: {e}") from None
+    print(f"{args.file}: {_recording_name(rec)} on {rec.metadata.get('robot')}, {len(rec.steps)} steps, "
           f"{len(rec.commands)} commands: {result.describe()}")
     return 0 if result.identical else 1
 
@@ -251,25 +260,59 @@ def _replay_in_browser(rec, args: argparse.Namespace) -> int:
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:
+    """Rewrites a damaged file in place with its index; the damaged original is kept beside it (the reader may
+    not see everything a specialised tool could still get out of it)."""
     import os
+    import shutil
     import tempfile
 
-    from app.record.mcap_file import RecordingError, recover
+    from app.record.mcap_file import RecordingError, read_recording, recover
 
     path = Path(args.file)
+    try:
+        rec = read_recording(path)
+    except RecordingError as e:
+        raise ConfigError("FILE", str(e)) from None
+    if rec.complete:
+        print(f"{path}: {len(rec.steps)} steps, {len(rec.commands)} commands: complete, with its index; left as it is")
+        return 0
+    if not rec.steps and not rec.commands:
+        raise ConfigError("FILE", f"{path}: nothing readable to recover ({rec.problem}); the file is left as it is")
+    backup = path.with_name(f"{path.stem}.damaged{path.suffix}")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".mcap", dir=path.parent)
     os.close(fd)
     try:
-        rec = recover(path, tmp)
+        recover(path, tmp)
+        shutil.copymode(path, tmp)
+        shutil.copy2(path, backup)
         os.replace(tmp, path)
-    except RecordingError as e:
-        raise ConfigError("FILE", str(e)) from None
+    except OSError as e:
+        raise ConfigError("FILE", f"cannot rewrite {path}: {e.strerror or e}") from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-    state = "was complete" if rec.complete else f"recovered ({rec.problem})"
-    print(f"{path}: {len(rec.steps)} steps, {len(rec.commands)} commands, {state}; rewritten with its index")
+    print(f"{path}: {len(rec.steps)} steps, {len(rec.commands)} commands recovered ({rec.problem}); rewritten with "
+          f"its index, the damaged original kept as {backup}")
     return 0
+
+
+def _html_window(args: argparse.Namespace, end_s: float) -> tuple[float, float, float]:
+    """The 3D replay's rate and time range, checked before anything is written; each error names its option."""
+    from app.config.fields import check_float
+
+    given = [name for name, value in (("--html-rate", args.html_rate), ("--html-from", args.html_from),
+                                      ("--html-to", args.html_to)) if value is not None]
+    if given and not args.html:
+        raise ConfigError(given[0], "only with --html (the 3D replay)")
+    rate = check_float("--html-rate", 15.0 if args.html_rate is None else args.html_rate, positive=True,
+                       maximum=100.0)
+    start = check_float("--html-from", 0.0 if args.html_from is None else args.html_from, minimum=0.0)
+    if start >= end_s:
+        raise ConfigError("--html-from", f"{start:g} s is not before the end of the recording ({end_s:g} s)")
+    end = end_s if args.html_to is None else check_float("--html-to", args.html_to)
+    if end <= start:
+        raise ConfigError("--html-to", f"{end:g} s must be after --html-from ({start:g} s)")
+    return rate, start, min(end, end_s)
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
@@ -278,17 +321,15 @@ def _cmd_export(args: argparse.Namespace) -> int:
     rec = _read_recording(args.file, "exporting")
     if not rec.steps:
         raise ConfigError("FILE", f"{args.file} holds no control steps to export")
+    rate, start, end = _html_window(args, rec.steps[-1].t)
     try:
         written = export(rec, Path(args.out))
         if args.html:
             from app.ui.html_export import write_html_replay
 
-            written += write_html_replay(rec, Path(args.out) / "replay", rate_hz=args.html_rate,
-                                         start_s=args.html_from, end_s=args.html_to)
+            written += write_html_replay(rec, Path(args.out) / "replay", rate_hz=rate, start_s=start, end_s=end)
     except OSError as e:
         raise ConfigError("--out", f"cannot write {args.out}: {e.strerror or e}") from None
-    except ValueError as e:
-        raise ConfigError("--html-rate", str(e)) from None
     except RuntimeError as e:
         raise ConfigError("--html", str(e)) from None
     print(f"{args.file}: {len(rec.steps)} steps -> {len(written)} files in {args.out}")
@@ -354,8 +395,8 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("file", metavar="FILE")
     export.add_argument("--out", required=True, help="output directory")
     export.add_argument("--html", action="store_true", help="also a 3D replay for the browser (OUT/replay)")
-    export.add_argument("--html-rate", type=float, default=15.0, help="frames per second of the 3D replay")
-    export.add_argument("--html-from", type=float, default=0.0, help="start of the 3D replay (s)")
+    export.add_argument("--html-rate", type=float, default=None, help="frames per second of the 3D replay (15)")
+    export.add_argument("--html-from", type=float, default=None, help="start of the 3D replay (s, default 0)")
     export.add_argument("--html-to", type=float, default=None, help="end of the 3D replay (s; default: the end)")
     export.set_defaults(func=_cmd_export)
 

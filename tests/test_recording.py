@@ -19,6 +19,7 @@ from app.record.mcap_file import (
     COMMAND_TOPIC,
     STEP_TOPIC,
     TF_TOPIC,
+    TREE_TOPIC,
     RecordingError,
     SessionWriter,
     check_indexed,
@@ -42,8 +43,8 @@ def test_a_recorded_run_replays_identically(recorded, capsys):
     assert rec.complete and len(rec.steps) == 3000
     assert rec.metadata["kind"] == "scenario" and rec.metadata["robot"] == "g1"
     assert rec.metadata["versions"]["pin"] and rec.metadata["git_revision"]
-    assert rec.other_topics[TF_TOPIC] == 3000
-    assert check_indexed(recorded) == 6000
+    assert rec.other_topics[TF_TOPIC] == 3000 and rec.other_topics[TREE_TOPIC] == 751  # 25 Hz over 0.01-30 s
+    assert check_indexed(recorded) == 6751
     assert main(["replay", str(recorded), "--verify"]) == 0
     assert "identical: 3000 steps" in capsys.readouterr().out
     size_mb_per_min = recorded.stat().st_size / 1e6 * 60 / 30
@@ -76,7 +77,66 @@ def test_a_truncated_file_reads_what_was_flushed_and_recovers(recorded, tmp_path
     assert main(["recover", str(cut)]) == 0
     fixed = read_recording(cut)
     assert fixed.complete and len(fixed.steps) == len(rec.steps)
-    assert check_indexed(cut) == 2 * len(rec.steps)
+    assert check_indexed(cut) == 2 * len(rec.steps) + fixed.other_topics[TREE_TOPIC]
+
+
+def test_a_headless_recording_cut_anywhere_keeps_all_but_its_last_second(recorded, tmp_path, capsys):
+    """A headless run goes ~50x faster than real time: its chunks are closed every simulated second too, so a
+    cut file keeps everything before its last chunk; `recover` keeps the damaged original and its permissions,
+    and its result verifies as the prefix it is."""
+    data = recorded.read_bytes()
+    for fraction in (0.3, 0.6, 0.9):
+        cut = tmp_path / f"cut{int(fraction * 100)}.mcap"
+        cut.write_bytes(data[: int(len(data) * fraction)])
+        steps = len(read_recording(cut).steps)
+        assert fraction * 3000 - 250 <= steps < fraction * 3000 + 100, (fraction, steps)
+    cut = tmp_path / "cut60.mcap"
+    cut.chmod(0o644)
+    before = cut.read_bytes()
+    assert main(["recover", str(cut)]) == 0
+    assert "damaged original kept" in capsys.readouterr().out
+    assert (tmp_path / "cut60.damaged.mcap").read_bytes() == before
+    assert cut.stat().st_mode & 0o777 == 0o644
+    fixed = read_recording(cut)
+    assert fixed.complete and fixed.metadata["recovered"]
+    assert main(["replay", str(cut), "--verify"]) == 0, "a recovered file is the prefix of its run"
+    mtime = cut.stat().st_mtime_ns
+    assert main(["recover", str(cut)]) == 0 and cut.stat().st_mtime_ns == mtime, "a complete file is left alone"
+    assert "left as it is" in capsys.readouterr().out
+
+
+def test_a_file_with_no_readable_step_is_refused_not_verified(recorded, tmp_path, capsys):
+    rec = read_recording(recorded)
+    w = SessionWriter(tmp_path / "empty.mcap", rec.metadata)
+    head = tmp_path / "head.mcap"  # killed before its first step was flushed: the header and the metadata only
+    head.write_bytes((tmp_path / "empty.mcap").read_bytes())
+    w.close()
+    assert main(["replay", str(tmp_path / "empty.mcap"), "--verify"]) == 2
+    assert "no control steps" in capsys.readouterr().err
+    assert len(read_recording(head).steps) == 0
+    before = head.read_bytes()
+    assert main(["recover", str(head)]) == 2
+    assert "nothing readable" in capsys.readouterr().err and head.read_bytes() == before
+
+
+def test_export_options_are_checked_before_anything_is_written(recorded, tmp_path, capsys):
+    out = tmp_path / "export"
+    for args, option in ((["--html", "--html-rate", "0"], "--html-rate"), (["--html", "--html-from", "100"],
+                         "--html-from"), (["--html", "--html-to", "-1"], "--html-to"),
+                         (["--html-rate", "10"], "--html-rate"), (["--html", "--html-rate", "nan"], "--html-rate")):
+        assert main(["export", str(recorded), "--out", str(out), *args]) == 2, args
+        assert f"error: {option}:" in capsys.readouterr().err, args
+        assert not out.exists(), args
+
+
+def test_verify_names_robot_files_that_changed_since_the_recording(recorded):
+    rec = read_recording(recorded)
+    assert set(rec.metadata["robot_files"]) == {"robot.toml", "capsules.toml", "gaits.toml"}
+    from app.record.verify import changed_robot_files
+
+    assert changed_robot_files(rec) == []
+    rec.metadata["robot_files"]["capsules.toml"] += "# edited\n"
+    assert changed_robot_files(rec) == ["capsules.toml"]
 
 
 def test_foreign_and_damaged_files_get_clear_errors(tmp_path, capsys):
@@ -166,6 +226,8 @@ def _violations(value, schema: dict, where: str = "") -> list[str]:
         return [] if low <= value <= high else [f"{where}: {value} outside [{low}, {high}]"]
     if kind in kinds and not isinstance(value, kinds[kind]):
         return [f"{where}: {value!r} is not {kind}"]
+    if kind == "array":
+        return [v for k, item in enumerate(value) for v in _violations(item, schema.get("items", {}), f"{where}[{k}]")]
     out = [f"{where}.{k}: missing" for k in schema.get("required", []) if k not in value]
     for key, sub in schema.get("properties", {}).items():
         if isinstance(value, dict) and key in value:
@@ -196,6 +258,41 @@ def test_tf_is_a_foxglove_frame_transform_channel(recorded):
             n += 1
     assert n == len(steps) == 3000
     assert _violations({"timestamp": {"sec": 1, "nsec": -1}}, official) != []
+
+
+def test_tf_tree_carries_every_link_frame_at_the_recorded_q(recorded):
+    """`/tf_tree` (Foxglove's FrameTransforms, checked against its published schema) composes, from world through
+    the joints, to Pinocchio's placement of every link at the recorded configuration."""
+    import numpy as np
+    import pinocchio as pin
+    from mcap.reader import make_reader
+
+    from app.model.robot_model import RobotModel
+
+    official = json.loads((Path(__file__).parent / "data" / "foxglove.FrameTransforms.json").read_text())
+    steps = {round(s.t * 1e9): s for s in read_recording(recorded).steps}
+    robot = RobotModel.load("g1")
+    data = robot.model.createData()
+    seen = 0
+    with open(recorded, "rb") as f:
+        for schema, _, message in make_reader(f).iter_messages(topics=[TREE_TOPIC]):
+            assert (schema.name, json.loads(schema.data)) == ("foxglove.FrameTransforms", official)
+            tree = json.loads(message.data)
+            assert _violations(tree, official) == []
+            if seen % 150 == 0:
+                pin.forwardKinematics(robot.model, data, np.asarray(steps[message.log_time].q))
+                pose = {"world": pin.SE3.Identity()}
+                for tf in tree["transforms"]:  # parents come before their children
+                    r = tf["rotation"]
+                    M = pin.XYZQUATToSE3([*(tf["translation"][k] for k in "xyz"), r["x"], r["y"], r["z"], r["w"]])
+                    pose[tf["child_frame_id"]] = pose[tf["parent_frame_id"]] * M
+                assert len(tree["transforms"]) == robot.model.njoints - 1
+                for j in range(1, robot.model.njoints):
+                    link = next(fr.name for fr in robot.model.frames
+                                if fr.type == pin.FrameType.BODY and fr.parentJoint == j)
+                    assert np.allclose(pose[link].homogeneous, data.oMi[j].homogeneous, atol=1e-12), link
+            seen += 1
+    assert seen == 751
 
 
 def test_a_recording_started_mid_session_replays_from_its_prelude(tmp_path):
@@ -245,12 +342,15 @@ def test_export_writes_the_series_and_the_plots(recorded, tmp_path, capsys):
     with open(out / "time_series.csv") as f:
         rows = list(csv.reader(f))
     assert len(rows) == 3001 and rows[0][:3] == ["t", "orientation_error_deg", "feature_error"]
-    assert float(rows[-1][0]) == pytest.approx(30.0) and float(rows[1][1]) > 80.0 > float(rows[-1][1])
+    assert rows[-1][0] == "30.0" and rows[1][0] == "0.01"
+    assert float(rows[1][1]) > 80.0 > float(rows[-1][1])
+    assert {r[2] for r in rows[1:]} == {""}, "no feature error in an orientation run: empty, not 0"
     assert len(rows[1]) == len(rows[0]) == 10 + 7 + 29
-    for name in ("feature_error", "orientation_error", "momentum", "min_distance", "joint_positions"):
+    for name in ("orientation_error", "momentum", "min_distance", "joint_positions"):
         with Image.open(out / f"{name}.png") as im:
             assert im.size[0] > 500
         assert (out / f"{name}.svg").read_text().lstrip().startswith("<?xml")
+    assert not (out / "feature_error.png").exists(), "no empty feature error plot for an orientation run"
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not a recording")
     assert main(["export", str(junk), "--out", str(out)]) == 2

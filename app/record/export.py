@@ -35,6 +35,16 @@ def time_series(rec: Recording) -> dict[str, np.ndarray]:
     return out
 
 
+def _cell(column: str, value, mode: str) -> str:
+    """A CSV cell: floats exactly (repr), the time to the ns; an error that does not apply in the step's mode (the
+    feature error outside visual servoing, the orientation error in it) is left empty, not 0."""
+    if column == ("orientation_error_deg" if mode == "visual_servoing" else "feature_error"):
+        return ""
+    if column == "t":
+        return repr(round(float(value), 9))
+    return repr(float(value)) if isinstance(value, (float, np.floating)) else str(value)
+
+
 def write_csv(rec: Recording, path: Path, joint_names: list[str]) -> None:
     ts = time_series(rec)
     with open(path, "w", newline="") as f:
@@ -42,8 +52,8 @@ def write_csv(rec: Recording, path: Path, joint_names: list[str]) -> None:
         w.writerow([*SERIES, "base_x", "base_y", "base_z", "base_qx", "base_qy", "base_qz", "base_qw",
                     *[f"q_{n}" for n in joint_names]])
         for k in range(len(ts["t"])):
-            w.writerow([repr(float(ts[c][k])) if ts[c].dtype.kind == "f" else ts[c][k] for c in SERIES]
-                       + [repr(float(x)) for x in ts["q"][k]])
+            mode = ts["mode"][k]
+            w.writerow([_cell(c, ts[c][k], mode) for c in SERIES] + [repr(float(x)) for x in ts["q"][k]])
 
 
 def write_plots(rec: Recording, out: Path, robot, d_s: float) -> list[Path]:
@@ -65,26 +75,32 @@ def write_plots(rec: Recording, out: Path, robot, d_s: float) -> list[Path]:
         plt.close(fig)
 
     vs = ts["mode"] == "visual_servoing"
-    fig, ax = plt.subplots(figsize=(6, 3.2))
-    ax.plot(t, np.where(vs, ts["feature_error"], np.nan), color="tab:red")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel(r"$\|s - s_d\|$")
-    ax.set_title("Feature error norm (cf. Fig. 2b)")
-    ax.grid(alpha=0.3)
-    save(fig, "feature_error")
+    if vs.any():  # an error plot only for a mode the recording was in: an empty plot reads as a perfect error
+        fig, ax = plt.subplots(figsize=(6, 3.2))
+        ax.plot(t, np.where(vs, ts["feature_error"], np.nan), color="tab:red")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel(r"$\|s - s_d\|$ (normalized image coordinates)")
+        ax.set_title("Feature error norm (cf. Fig. 2b)")
+        ax.grid(alpha=0.3)
+        save(fig, "feature_error")
+
+    if not vs.all():
+        fig, ax = plt.subplots(figsize=(6, 3.2))
+        ax.plot(t, np.where(~vs, ts["orientation_error_deg"], np.nan), color="tab:blue")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("deg")
+        ax.set_title("Base orientation error")
+        ax.grid(alpha=0.3)
+        save(fig, "orientation_error")
+
+    def positive(x: np.ndarray) -> np.ndarray:  # zeros have no place on a log axis: gaps, not a floor
+        return np.where(x > 0.0, x, np.nan)
 
     fig, ax = plt.subplots(figsize=(6, 3.2))
-    ax.plot(t, np.where(~vs, ts["orientation_error_deg"], np.nan), color="tab:blue")
+    ax.semilogy(t, positive(ts["momentum_norm"]), label="|h| of the integrated step")
+    ax.semilogy(t, positive(ts["momentum_residual"]), label="|A(q) v| of the command", alpha=0.7)
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("deg")
-    ax.set_title("Base orientation error")
-    ax.grid(alpha=0.3)
-    save(fig, "orientation_error")
-
-    fig, ax = plt.subplots(figsize=(6, 3.2))
-    ax.semilogy(t, np.maximum(ts["momentum_norm"], 1e-18), label="|h| of the integrated step")
-    ax.semilogy(t, np.maximum(ts["momentum_residual"], 1e-18), label="|A(q) v| of the command", alpha=0.7)
-    ax.set_xlabel("time (s)")
+    ax.set_ylabel("norm of [kg m/s; kg m$^2$/s]")
     ax.set_title("Centroidal momentum")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)

@@ -1,14 +1,18 @@
 """The MCAP layout of a session, and its writer and tolerant reader.
 
 Channels (JSON messages, JSON schemas, log time = simulation time in ns):
-- `/robot/state` and `/metrics`: one `StepRecord` per control step (state and metrics in one message, so a
-  replay reads one stream);
+- `/robot/state`: one `StepRecord` per control step, the state with its metrics, targets, image features and
+  active pairs (one message per step, so a replay reads one stream);
 - `/operator/command`: every command the loop received, when and at which step it took effect, and its reply;
-- `/tf`: the floating base pose as a `foxglove.FrameTransform` (world -> base), so Foxglove shows the motion.
+- `/tf`: the floating base pose as a `foxglove.FrameTransform` (world -> base), at every step;
+- `/tf_tree`: the robot's transform tree (world -> root link, and parent -> child link for every joint) as a
+  `foxglove.FrameTransforms`, at `TREE_HZ`, so Foxglove shows every link frame moving.
 A metadata record `orbit-teleop` holds the robot, scenario, settings, package versions and git revision.
 
-Crash safety: the writer finishes the chunk in progress and flushes the file at least every `flush_s` seconds, so
-a killed process loses at most that much; `recover` rewrites such a file with its summary and index.
+Crash safety: the writer finishes the chunk in progress and flushes the file at least every `flush_s` seconds of
+wall-clock time and every `flush_s` seconds of simulation time, so a killed process loses at most that much, and
+a file cut anywhere keeps all but its last chunk (a headless run goes many times faster than real time: by wall
+clock alone it would be one chunk); `recover` rewrites such a file with its summary and index.
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ from app.record.records import CommandRecord, StepRecord
 STEP_TOPIC = "/robot/state"
 COMMAND_TOPIC = "/operator/command"
 TF_TOPIC = "/tf"
+TREE_TOPIC = "/tf_tree"
+TREE_HZ = 25.0  # the whole tree at the control rate would triple the file
 METADATA_NAME = "orbit-teleop"
 PROFILE = "orbit-teleop"
 
@@ -62,6 +68,7 @@ COMMAND_SCHEMA = {
 }
 # Foxglove's own JSON schema, as @foxglove/schemas 2.1.0 publishes it (MIT), so its 3D panel takes `/tf` as it is.
 TF_SCHEMA = json.loads((Path(__file__).parent / "schemas" / "foxglove.FrameTransform.json").read_text())
+TREE_SCHEMA = json.loads((Path(__file__).parent / "schemas" / "foxglove.FrameTransforms.json").read_text())
 
 
 class RecordingError(ValueError):
@@ -70,18 +77,27 @@ class RecordingError(ValueError):
 
 class SessionWriter:
     def __init__(self, path: str | Path, metadata: dict, flush_s: float = 1.0, chunk_size: int = 4 << 20):
+        self._tree = None
+        if "robot" in metadata:
+            from app.record.link_tree import LinkTree
+
+            self._tree = LinkTree.for_robot(metadata["robot"])
+        self._tree_sample = -1
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")  # closed in close()
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="orbit-teleop")
         self._channels = {}
-        for topic, schema in ((STEP_TOPIC, STEP_SCHEMA), (COMMAND_TOPIC, COMMAND_SCHEMA), (TF_TOPIC, TF_SCHEMA)):
+        topics = [(STEP_TOPIC, STEP_SCHEMA), (COMMAND_TOPIC, COMMAND_SCHEMA), (TF_TOPIC, TF_SCHEMA)]
+        for topic, schema in topics + ([(TREE_TOPIC, TREE_SCHEMA)] if self._tree else []):
             sid = self._writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
             self._channels[topic] = self._writer.register_channel(topic, "json", sid)
         self._writer.add_metadata(METADATA_NAME, {"json": json.dumps(metadata)})
         self._flush_s = flush_s
         self._last_flush = time.monotonic()
+        self._last_flush_t = 0.0  # simulation time of the last flush
+        self._last_step_t = 0.0
         self._seq = 0
         self.steps = 0
         self._writer.flush()
@@ -93,6 +109,7 @@ class SessionWriter:
                                  data=json.dumps(payload, allow_nan=False).encode())
 
     def step(self, rec: StepRecord) -> None:
+        self._last_step_t = rec.t
         self._add(STEP_TOPIC, rec.t, rec.to_json())
         ns = round(rec.t * 1e9)
         q = rec.q
@@ -102,18 +119,28 @@ class SessionWriter:
             "translation": {"x": q[0], "y": q[1], "z": q[2]},
             "rotation": {"x": q[3], "y": q[4], "z": q[5], "w": q[6]},
         })
+        sample = int(rec.t * TREE_HZ + 1e-6)
+        if self._tree is not None and sample != self._tree_sample:
+            self._tree_sample = sample
+            self._add(TREE_TOPIC, rec.t, self._tree.message(q, ns))
         self.steps += 1
-        self.maybe_flush()
+        if rec.t - self._last_flush_t >= self._flush_s:
+            self._flush()
+        else:
+            self.maybe_flush()
 
     def command(self, rec: CommandRecord) -> None:
         self._add(COMMAND_TOPIC, rec.t, rec.to_json())
         self.maybe_flush()
 
     def maybe_flush(self) -> None:
-        now = time.monotonic()
-        if now - self._last_flush >= self._flush_s:
-            self._writer.flush()
-            self._last_flush = now
+        if time.monotonic() - self._last_flush >= self._flush_s:
+            self._flush()
+
+    def _flush(self) -> None:
+        self._writer.flush()
+        self._last_flush = time.monotonic()
+        self._last_flush_t = self._last_step_t
 
     def close(self) -> None:
         if self._file.closed:
@@ -145,7 +172,7 @@ def read_recording(path: str | Path) -> Recording:
     metadata, steps, commands, other = None, [], [], {}
     complete, problem = True, ""
     channels: dict[int, Channel] = {}
-    reader = StreamReader(io.BytesIO(data), skip_magic=False)
+    reader = StreamReader(io.BytesIO(data), skip_magic=False, validate_crcs=True)  # damaged data is not data
     try:
         for record in reader.records:
             if isinstance(record, Channel):
@@ -169,7 +196,9 @@ def read_recording(path: str | Path) -> Recording:
                 break
     except Exception as e:  # a damaged chunk fails deep in the decoder (zstd, struct, ...): keep what came before
         complete = False
-        why = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+        name = type(e).__name__
+        why = {"EndOfFile": "cut short", "CRCValidationError": "a chunk fails its checksum"}.get(
+            name, f"{name}: {e}" if str(e) else name)
         problem = f"the file ends early or is damaged after {len(steps)} steps ({why})"
     if complete and not data.endswith(b"\x89MCAP0\r\n"):
         complete = False
@@ -180,9 +209,13 @@ def read_recording(path: str | Path) -> Recording:
 
 
 def recover(path: str | Path, out: str | Path) -> Recording:
-    """Rewrites what is readable in `path` as a complete file `out` (with summary and index)."""
+    """Rewrites what is readable in `path` as a complete file `out` (with summary and index). Its metadata says
+    it was recovered and why, so that `verify` compares the prefix the file holds."""
     rec = read_recording(path)
-    writer = SessionWriter(out, rec.metadata, flush_s=3600.0)
+    metadata = dict(rec.metadata)
+    if not rec.complete:
+        metadata["recovered"] = rec.problem
+    writer = SessionWriter(out, metadata, flush_s=3600.0)
     cmds = sorted(rec.commands, key=lambda c: c["t"])
     k = 0
     for step in rec.steps:

@@ -35,6 +35,15 @@ def versions() -> dict[str, str]:
     return out
 
 
+ROBOT_FILES = ("robot.toml", "capsules.toml", "gaits.toml")
+
+
+def robot_files(directory: Path) -> dict[str, str]:
+    """The text of the robot's configuration files (its model, capsules and gaits), as the run read them."""
+    return {name: (directory / name).read_text(encoding="utf-8") for name in ROBOT_FILES
+            if (directory / name).is_file()}
+
+
 def session_metadata(kind: str, robot_config, scenario_data: dict, settings, **extra) -> dict:
     """`kind` is "scenario" (a headless run) or "session" (the server loop)."""
     return {
@@ -43,6 +52,7 @@ def session_metadata(kind: str, robot_config, scenario_data: dict, settings, **e
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "robot": robot_config.name,
         "robot_config_dir": str(robot_config.directory),
+        "robot_files": robot_files(Path(robot_config.directory)),
         "scenario_data": scenario_data,
         "settings": {k: v for k, v in dataclasses.asdict(settings).items()},
         "versions": versions(),

@@ -46,9 +46,30 @@ def verify(rec: Recording) -> Verification:
         replayed = _replay_session(rec)
     else:
         raise RecordingError(f"unknown recording kind {kind!r}")
-    if not rec.complete:  # what was flushed is a prefix of the run: compare that prefix
-        return _compare(rec.steps, replayed[: len(rec.steps)], f"(incomplete recording: {rec.problem})")
-    return _compare(rec.steps, replayed, "")
+    if not rec.steps:
+        raise RecordingError(f"no control steps to compare ({rec.problem or 'the recording holds none'})")
+    cut = rec.problem if not rec.complete else rec.metadata.get("recovered", "")
+    result = _compare(rec.steps, replayed[: len(rec.steps)] if cut else replayed,
+                      f"(incomplete recording: {cut})" if cut else "")
+    changed = changed_robot_files(rec)
+    if changed and not result.identical:
+        result.note = (f"{result.note} The robot's {', '.join(changed)} differ from the recording's "
+                       "(metadata robot_files): the re-run used today's.").strip()
+    return result
+
+
+def changed_robot_files(rec: Recording) -> list[str]:
+    """The robot configuration files that are not what the recording read (recordings before robot_files: none)."""
+    from pathlib import Path
+
+    from app.config.robot import load_robot_config
+    from app.record.metadata import robot_files
+
+    recorded = rec.metadata.get("robot_files")
+    if recorded is None:
+        return []
+    now = robot_files(Path(load_robot_config(rec.metadata["robot"]).directory))
+    return sorted(name for name in set(recorded) | set(now) if recorded.get(name) != now.get(name))
 
 
 def _replay_scenario(rec: Recording) -> list[StepRecord]:
@@ -116,4 +137,7 @@ def _compare(recorded: list[StepRecord], replayed: list[StepRecord], note: str) 
         dq = max(dq, float(np.max(np.abs(qa - qb))))
         dv = max(dv, float(np.max(np.abs(va - vb))))
     identical = first is None and len(recorded) == len(replayed)
+    if first is None and not identical:
+        first = n + 1
+        note = f"the two agree up to step {n}, then one of them ends. {note}".strip()
     return Verification(len(recorded), len(replayed), identical, dq, dv, first, note)

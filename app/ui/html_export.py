@@ -81,7 +81,7 @@ def write_html_replay(rec: Recording, out: Path, rate_hz: float = 15.0, start_s:
     standalone = out / "replay.html"
     standalone.write_text(standalone_page(player_html, recording.read_bytes()), encoding="utf-8")
     readme = out / "README.txt"
-    what = f"{rec.metadata.get('kind')} on {rec.metadata.get('robot')}"
+    what = f"{rec.metadata.get('scenario_name') or rec.metadata.get('kind')} on {rec.metadata.get('robot')}"
     readme.write_text(f"3D replay of {what}, {start_s:g}-{end_s:g} s at {rate_hz:g} Hz.\n"
                       "Open replay.html in a browser: it holds the player and the recording, and plays offline.\n"
                       "Or serve the bare player and the recording file:\n"
