@@ -136,35 +136,47 @@ def test_page_loads_offline(app, page):
 
 def test_target_yaw_then_start_converges_and_latency(app, page):
     take_control(app, page)
-    page.get_by_role("button", name="Start").click()
-    wait_status(page, "Run state", lambda v: v.startswith("running"))
-    time.sleep(0.5)
-    assert not any(moved for _, moved in list(app.published)[-10:]), "at rest at q_d, nothing moves before a target"
-
     yaw = field(page, "Target yaw (deg)")
-    t0 = page.evaluate("Date.now() / 1000")
+    t_typed = time.time()
     yaw.fill("30")
-    t_motion = wait_until(lambda: app.first_motion_after(t0), timeout=10, what="the robot moving")
-    t_command = next(t for t, c in list(app.commands_received) if t > t0)
-    latency = {"target_to_first_moving_frame_ms": 1e3 * (t_motion - t0),
-               "target_to_command_received_ms": 1e3 * (t_command - t0)}
-    (ARTIFACTS / "latency.json").write_text(json.dumps(latency, indent=2) + "\n")
-    assert 0.0 < latency["target_to_first_moving_frame_ms"] < 1000.0, latency
-
+    wait_until(lambda: any(t > t_typed for t, _ in list(app.commands_received)), timeout=10, what="the target sent")
+    time.sleep(0.5)
+    assert status(page, "Run state") == "paused"
+    assert app.first_motion_after(t_typed) is None, "paused: a target alone moves nothing"
+    page.get_by_role("button", name="Start").click()
     wait_status(page, "Orientation error (deg)", lambda v: float(v) < 1.0, timeout=60)
     s = app.loop.latest()
     assert np.degrees(s.goal_rpy[2]) == pytest.approx(30.0)
     assert s.min_distance >= s.gains["d_s"] - 1e-3
     page.screenshot(path=str(ARTIFACTS / "02_yaw_30.png"))
 
+    # Latency: running and at rest (after Reset, at q_d), from typing a new target to the first frame that moves.
+    page.get_by_role("button", name="Reset").click()
+    wait_status(page, "Run state", lambda v: v == "paused")
+    page.get_by_role("button", name="Start").click()
+    wait_status(page, "Run state", lambda v: v.startswith("running"))
+    time.sleep(0.5)
+    assert not any(moved for _, moved in list(app.published)[-10:]), "at rest at q_d, nothing moves before a target"
+    t0 = page.evaluate("Date.now() / 1000")
+    yaw.fill("45")
+    t_motion = wait_until(lambda: app.first_motion_after(t0), timeout=10, what="the robot moving")
+    t_command = next(t for t, c in list(app.commands_received) if t > t0)
+    latency = {"target_to_first_moving_frame_ms": 1e3 * (t_motion - t0),
+               "target_to_command_received_ms": 1e3 * (t_command - t0)}
+    (ARTIFACTS / "latency.json").write_text(json.dumps(latency, indent=2) + "\n")
+    assert 0.0 < latency["target_to_first_moving_frame_ms"] < 1000.0, latency
+    wait_status(page, "Orientation error (deg)", lambda v: float(v) < 1.0, timeout=60)
+
 
 def test_nan_in_a_target_field_is_refused(app, page):
     before = app.loop.latest().goal_rpy.copy()
     yaw = field(page, "Target yaw (deg)")
+    last_valid = yaw.input_value()
+    assert float(last_valid) == pytest.approx(np.degrees(before[2]), abs=1e-6)
     yaw.fill("nan")
     wait_until(lambda: any("Target yaw (deg)" in n and "not a finite number" in n for n in notifications(page)),
                timeout=10, what="a refusal notification")
-    wait_until(lambda: yaw.input_value() == "30", timeout=5, what="the field back to its last valid value")
+    wait_until(lambda: yaw.input_value() == last_valid, timeout=5, what="the field back to its last valid value")
     np.testing.assert_array_equal(app.loop.latest().goal_rpy, before)
     pitch = field(page, "Target pitch (deg)")
     pitch.fill("1e999")
@@ -325,12 +337,8 @@ def test_replay_a_recording_in_the_browser(browser, tmp_path):
         replay.close()
 
 
-def _playback_time(pg) -> float | None:
-    """The player's time field (the first input of its playback bar), or None before it shows."""
-    try:
-        return float(pg.locator("input").first.input_value(timeout=500))
-    except Exception:
-        return None
+# The player's time field (the first input of its playback bar), NaN before it shows.
+PLAYBACK_TIME = "parseFloat((document.querySelector('input') || {value: 'NaN'}).value)"
 
 
 def test_the_exported_html_replay_plays_offline(browser, tmp_path):
@@ -359,11 +367,10 @@ def test_the_exported_html_replay_plays_offline(browser, tmp_path):
     pg.on("pageerror", lambda e: errors.append(str(e)))
     pg.on("request", lambda r: fetched.append(r.url) if not r.url.startswith("data:") else None)
     pg.goto(alone.as_uri())
-    wait_until(lambda: (_playback_time(pg) or 0.0) > 0.5, timeout=60, what="the standalone replay playing")
-    t1 = _playback_time(pg)
-    time.sleep(0.6)
-    t2 = _playback_time(pg)
-    assert t2 is not None and t1 is not None and t2 > t1, (t1, t2)
+    # Polled inside the page (a round trip per probe took seconds with the operator's page rendering beside it).
+    pg.wait_for_function(f"() => {PLAYBACK_TIME} > 0.5", timeout=60_000, polling=200)
+    t1 = pg.evaluate(f"() => {PLAYBACK_TIME}")
+    pg.wait_for_function(f"() => {PLAYBACK_TIME} != {t1}", timeout=20_000, polling=100)
     assert errors == [], errors
     assert [u.split("?")[0] for u in fetched] == [alone.as_uri()], f"the page fetched {fetched}"
     pg.screenshot(path=str(ARTIFACTS / "06_html_replay.png"))
@@ -386,7 +393,7 @@ def test_the_exported_html_replay_plays_offline(browser, tmp_path):
               else None)
         pg.goto(f"http://127.0.0.1:{httpd.server_address[1]}/?playbackPath=recording.viser")
         wait_until(lambda: any("recording.viser" in p for p in requested), timeout=20, what="the player's fetch")
-        wait_until(lambda: (_playback_time(pg) or 0.0) > 0.5, timeout=60, what="the served replay playing")
+        pg.wait_for_function(f"() => {PLAYBACK_TIME} > 0.5", timeout=60_000, polling=200)
         assert errors == [] and external == [], (errors, external)
         context.close()
     finally:
