@@ -148,10 +148,13 @@ LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
 def _check_port_free(host: str, port: int) -> None:
-    """viser would silently move to the next free port: a bookmarked address must not reach another server."""
+    """viser would silently move to the next free port: a bookmarked address must not reach another server.
+    SO_REUSEADDR, as the server itself binds: connections of a server just stopped, lingering in TIME_WAIT for a
+    minute, do not make the port busy (restarting the app right away failed without it); a listener does."""
     import socket
 
     with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
         except OSError as e:

@@ -124,3 +124,25 @@ def test_gaits_refuses_bad_options_by_name(args, word):
     proc = subprocess.run([sys.executable, "-m", "app.cli", "gaits", "g1", "--dry-run", *args], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 2 and word in proc.stderr and "Traceback" not in proc.stderr, proc.stderr[-500:]
+
+
+def test_a_port_in_use_is_refused_but_a_just_stopped_server_is_not_in_the_way():
+    """A listener on the port is an error naming --port; connections of a server just stopped (TIME_WAIT, a
+    minute long) are not: the app restarts on its port at once."""
+    import socket
+
+    from app.cli import _check_port_free
+
+    listener = socket.socket()
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    listener.bind(("127.0.0.1", 0))
+    listener.listen()
+    port = listener.getsockname()[1]
+    with pytest.raises(ConfigError, match="--port"):
+        _check_port_free("127.0.0.1", port)
+    client = socket.create_connection(("127.0.0.1", port))
+    served, _ = listener.accept()
+    served.close()  # the server side closes first: its end lingers in TIME_WAIT
+    client.close()
+    listener.close()
+    _check_port_free("127.0.0.1", port)
