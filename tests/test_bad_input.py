@@ -48,6 +48,9 @@ def write(tmp_path, text, name="s.toml"):
         (BASE.replace("duration_s = 1.0", "duration_s = 1.0\nmu = 1e300"), "mu"),
         (BASE.replace('mode = "base_orientation"', 'mode = "reorient"').replace(
             "base_rpy_deg = [0, 0, 45]", "desired_camera_rpy_deg = [0, 0, 5]"), "target.desired_camera_rpy_deg"),
+        (BASE.replace("duration_s = 1.0", "duration_s = 1.0\nboard_distance_m = 0.01"), "board_distance_m"),
+        (BASE.replace("duration_s = 1.0", "duration_s = 1.0\nboard_size_m = 0.3") + "[board]\nsize_m = 0.3\n",
+         "board_size_m"),
     ],
 )
 def test_bad_scenario_names_the_key(tmp_path, text, key):
@@ -55,6 +58,13 @@ def test_bad_scenario_names_the_key(tmp_path, text, key):
         load_scenario(write(tmp_path, text))
     assert info.value.key == key
     assert key in str(info.value)
+
+
+def test_board_keys_at_the_top_level_are_the_board_table_keys(tmp_path):
+    top = load_scenario(write(tmp_path, BASE.replace("duration_s = 1.0", "duration_s = 1.0\nboard_distance_m = 1.3\n"
+                                                     "board_size_m = 0.4"), "top.toml"))
+    table = load_scenario(write(tmp_path, BASE + "[board]\ndistance_m = 1.3\nsize_m = 0.4\n", "table.toml"))
+    assert top.board == table.board and top.board.distance_m == 1.3 and top.board.size_m == 0.4
 
 
 def test_unknown_solver_is_refused_before_running(tmp_path, g1):

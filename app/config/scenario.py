@@ -179,9 +179,16 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
     camera_hz = t.float("camera_hz", Scenario.camera_hz, positive=True, maximum=1.0 / dt)
 
     bt = t.table("board", {})
-    size_m = bt.float("size_m", Board.size_m, positive=True, maximum=5.0)
+    for key in ("distance_m", "size_m"):  # `board_distance_m` at the top level is the same as [board] distance_m
+        if t.has(f"board_{key}") and bt.has(key):
+            raise t.error(f"board_{key}", f"given twice: here and as [board] {key}")
+    size_m = (t if t.has("board_size_m") else bt).float("board_size_m" if t.has("board_size_m") else "size_m",
+                                                         Board.size_m, positive=True, maximum=5.0)
+    distance_m = (t if t.has("board_distance_m") else bt).float(
+        "board_distance_m" if t.has("board_distance_m") else "distance_m", Board.distance_m, minimum=0.2,
+        maximum=20.0)
     board = Board(
-        distance_m=bt.float("distance_m", Board.distance_m, minimum=0.2, maximum=20.0),
+        distance_m=distance_m,
         size_m=size_m,
         marker_radius_m=bt.float("marker_radius_m", 0.1 * size_m, positive=True, maximum=0.25 * size_m),
     )
