@@ -235,3 +235,33 @@ def test_a_full_yaw_turn_typed_in_the_browser_is_a_full_turn(g1):
         R_prev = R
     assert yaw_turned > np.radians(330.0), np.degrees(yaw_turned)
     assert session.orientation_error() < np.radians(1.0)
+
+
+def test_gains_changed_while_running_reach_the_controller(g1):
+    """Live gains act on the running controller: a larger d_s pushes the pair held at the old one apart, and a
+    larger lambda speeds up the servoing from the step it is set (against the same run left alone)."""
+    from app.sim.world import BoardWorld, desired_features_from_rotation
+
+    s = TeleopSession(default_scenario("g1"), robot=g1)
+    s.apply(cmd.SetOrientationTarget((0.0, 0.0, 90 * DEG)))
+    s.apply(cmd.Start())
+    run(s, 600)
+    assert s.step_record().min_distance < 0.031, "a pair is held at d_s = 30 mm during the turn"
+    s.apply(cmd.SetGains(d_s=0.05))  # raises if refused
+    run(s, 400)
+    assert s.settings.d_s == 0.05 and s.step_record().min_distance > 0.049
+
+    world = BoardWorld(g1, 1.5, 0.6, g1.q_d)
+    goal = desired_features_from_rotation(world.oMc0, world.corners, np.array([5 * DEG, -10 * DEG, 0.0]), g1.camera)
+    errors = []
+    for lam in (None, 4.0):
+        s = TeleopSession(default_scenario("g1"), robot=g1)
+        s.apply(cmd.SetMode("visual_servoing"))
+        s.apply(cmd.SetFeatureTarget(goal))
+        s.apply(cmd.Start())
+        run(s, 100)
+        if lam is not None:
+            s.apply(cmd.SetGains(lambda_=lam))
+        run(s, 50)
+        errors.append(s.feature_error())
+    assert errors[1] < 0.8 * errors[0], errors
