@@ -206,8 +206,9 @@ def test_second_browser_is_read_only(app, browser, page):
 
 def test_drag_a_feature_marker_and_servo(app, page):
     take_control(app, page)
-    if app.loop.latest().run_state != "running":
-        page.get_by_role("button", name="Start").click()
+    page.get_by_role("button", name="Reset").click()  # from q_d, with the joints' whole ranges ahead
+    wait_until(lambda: app.loop.latest().run_state == "paused", timeout=10, what="reset")
+    page.get_by_role("button", name="Start").click()
     mode = field(page, "Mode")
     mode.click()
     page.get_by_role("option", name="Visual servoing").click()
@@ -223,7 +224,7 @@ def test_drag_a_feature_marker_and_servo(app, page):
     page.keyboard.down("Shift")
     page.mouse.move(u, v)
     page.mouse.down()
-    for k in range(1, 11):
+    for k in range(1, 6):
         page.mouse.move(u + 1.0 * k, v + 0.5 * k)
         time.sleep(0.05)
     page.mouse.up()
@@ -242,10 +243,38 @@ def test_drag_a_feature_marker_and_servo(app, page):
     # A shifted pattern is not exactly a view the floating robot can take (its camera cannot translate freely
     # about the fixed CoM): the error falls to a few per cent of the shift, then crawls.
     print("drag shift", shift[0], "initial error", initial)
-    wait_status(page, "Feature error", lambda v: float(v) < 0.3 * initial, timeout=60)
+    wait_status(page, "Feature error", lambda v: float(v) < 0.15 * initial, timeout=60)
     s = app.loop.latest()
     assert s.min_distance >= s.gains["d_s"] - 1e-3
     page.screenshot(path=str(ARTIFACTS / "04_servoing.png"))
+
+    # One marker alone (no modifier): only that point's goal moves, and the robot servos toward it.
+    before_goal = s.s_goal.copy()
+    wait_until(lambda: np.allclose(layer.goal_px, app.camera.to_pixels(before_goal)), timeout=5,
+               what="the markers on the new goal")
+    time.sleep(0.5)
+    marker = layer.markers[2]
+    u, v = screen_position(app, page, layer.panel_t + layer.panel_R @ np.asarray(marker.position))
+    page.mouse.move(u, v)
+    page.mouse.down()
+    for k in range(1, 5):
+        page.mouse.move(u - 1.0 * k, v)
+        time.sleep(0.05)
+    page.mouse.up()
+
+    def one_point_moved():
+        snap = app.loop.latest()
+        return snap if np.max(np.abs(snap.s_goal - before_goal)) > 0.005 else None
+
+    s = wait_until(one_point_moved, timeout=10, what="the dragged point reaching the loop")
+    time.sleep(0.5)
+    s = app.loop.latest()
+    moved = np.flatnonzero(np.max(np.abs(s.s_goal - before_goal), axis=1) > 1e-12)
+    assert moved.tolist() == [2], f"only the dragged point moves, not {moved.tolist()}"
+    # Four points move rigidly with the camera: one point moved alone is mostly not a view the robot can take,
+    # so it servos to the nearest one it can (measured: 3.8 % of the error it opened), not onto it.
+    at_drag = float(np.linalg.norm(s.s - s.s_goal))
+    wait_status(page, "Feature error", lambda v: float(v) < 0.985 * at_drag, timeout=30)
 
 
 def test_record_a_session_download_it_and_replay_it_identically(app, page):
