@@ -17,6 +17,7 @@ import pytest
 from app.cli import main
 from app.record.mcap_file import (
     COMMAND_TOPIC,
+    STEP_CHANNELS,
     STEP_TOPIC,
     TF_TOPIC,
     TREE_TOPIC,
@@ -44,7 +45,7 @@ def test_a_recorded_run_replays_identically(recorded, capsys):
     assert rec.metadata["kind"] == "scenario" and rec.metadata["robot"] == "g1"
     assert rec.metadata["versions"]["pin"] and rec.metadata["git_revision"]
     assert rec.other_topics[TF_TOPIC] == 3000 and rec.other_topics[TREE_TOPIC] == 751  # 25 Hz over 0.01-30 s
-    assert check_indexed(recorded) == 6751
+    assert check_indexed(recorded) == 5 * 3000 + 3000 + 751
     assert main(["replay", str(recorded), "--verify"]) == 0
     assert "identical: 3000 steps" in capsys.readouterr().out
     size_mb_per_min = recorded.stat().st_size / 1e6 * 60 / 30
@@ -77,7 +78,7 @@ def test_a_truncated_file_reads_what_was_flushed_and_recovers(recorded, tmp_path
     assert main(["recover", str(cut)]) == 0
     fixed = read_recording(cut)
     assert fixed.complete and len(fixed.steps) == len(rec.steps)
-    assert check_indexed(cut) == 2 * len(rec.steps) + fixed.other_topics[TREE_TOPIC]
+    assert check_indexed(cut) == 6 * len(rec.steps) + fixed.other_topics[TREE_TOPIC]
 
 
 def test_a_headless_recording_cut_anywhere_keeps_all_but_its_last_second(recorded, tmp_path, capsys):
@@ -206,9 +207,11 @@ def test_writer_output_is_plain_json_on_named_topics(tmp_path):
 
     with open(tmp_path / "x.mcap", "rb") as f:
         topics = {ch.topic: json.loads(msg.data) for _, ch, msg in make_reader(f).iter_messages()}
-    assert set(topics) == {STEP_TOPIC, TF_TOPIC}
-    assert topics[STEP_TOPIC]["min_distance"] is None and topics[TF_TOPIC]["child_frame_id"] == "base"
-    assert COMMAND_TOPIC != STEP_TOPIC
+    assert set(topics) == {*STEP_CHANNELS, TF_TOPIC}
+    assert topics["/metrics"]["min_distance"] is None and topics[TF_TOPIC]["child_frame_id"] == "base"
+    assert topics[STEP_TOPIC]["q"] == [0.1] * 7 and "min_distance" not in topics[STEP_TOPIC]
+    assert all(m["step"] == 1 and m["t"] == 0.01 for name, m in topics.items() if name in STEP_CHANNELS)
+    assert COMMAND_TOPIC not in STEP_CHANNELS
 
 
 def _violations(value, schema: dict, where: str = "") -> list[str]:
@@ -399,3 +402,23 @@ def test_the_standalone_replay_page_carries_the_recording():
     assert page.index(EMBED_SCRIPT.read_text(encoding="utf-8")) < page.index("<script data-p=")
     with pytest.raises(RuntimeError, match="not viser's player"):
         standalone_page("<html>nothing</html>", recording)
+
+
+def test_a_recording_of_the_first_format_still_reads(recorded, tmp_path):
+    """Format 1 put a whole step on /robot/state: such files read as they did."""
+    from mcap.writer import Writer
+
+    full = read_recording(recorded)
+    old = tmp_path / "format1.mcap"
+    with open(old, "wb") as f:
+        w = Writer(f)
+        w.start(profile="orbit-teleop", library="orbit-teleop")
+        sid = w.register_schema("orbit_teleop.StepRecord", "jsonschema", b"{}")
+        ch = w.register_channel(STEP_TOPIC, "json", sid)
+        w.add_metadata("orbit-teleop", {"json": json.dumps({**full.metadata, "format": 1})})
+        for s in full.steps[:50]:
+            ns = round(s.t * 1e9)
+            w.add_message(ch, log_time=ns, publish_time=ns, data=json.dumps(s.to_json()).encode())
+        w.finish()
+    rec = read_recording(old)
+    assert rec.complete and rec.steps == full.steps[:50]

@@ -1,8 +1,10 @@
 """The MCAP layout of a session, and its writer and tolerant reader.
 
 Channels (JSON messages, JSON schemas, log time = simulation time in ns):
-- `/robot/state`: one `StepRecord` per control step, the state with its metrics, targets, image features and
-  active pairs (one message per step, so a replay reads one stream);
+- one message per control step on each of `/robot/state` (q, v, mode, run state), `/robot/targets` (the
+  orientation goal and the rate-limited target), `/camera/features` (current and desired image points),
+  `/metrics` (errors, momentum, minimum distance, QP status, step time) and `/collision/active_pairs`, each
+  stamped with the step; the reader joins them back into one `StepRecord` per step;
 - `/operator/command`: every command the loop received, when and at which step it took effect, and its reply;
 - `/tf`: the floating base pose as a `foxglove.FrameTransform` (world -> base), at every step;
 - `/tf_tree`: the robot's transform tree (world -> root link, and parent -> child link for every joint) as a
@@ -31,6 +33,10 @@ from mcap.writer import CompressionType, Writer
 from app.record.records import CommandRecord, StepRecord
 
 STEP_TOPIC = "/robot/state"
+TARGETS_TOPIC = "/robot/targets"
+FEATURES_TOPIC = "/camera/features"
+METRICS_TOPIC = "/metrics"
+PAIRS_TOPIC = "/collision/active_pairs"
 COMMAND_TOPIC = "/operator/command"
 TF_TOPIC = "/tf"
 TREE_TOPIC = "/tf_tree"
@@ -40,23 +46,33 @@ PROFILE = "orbit-teleop"
 
 _NUMBERS = {"type": "array", "items": {"type": ["number", "null"]}}
 _POINTS = {"type": ["array", "null"], "items": {"type": "array", "items": {"type": "number"}}}
-STEP_SCHEMA = {
-    "title": "orbit_teleop.StepRecord",
-    "type": "object",
-    "properties": {
-        "step": {"type": "integer"}, "t": {"type": "number"}, "q": _NUMBERS, "v": _NUMBERS,
-        "mode": {"type": "string"}, "run_state": {"type": "string"}, "qp_status": {"type": "string"},
-        "orientation_error": {"type": ["number", "null"]}, "feature_error": {"type": ["number", "null"]},
-        "momentum_norm": {"type": "number"}, "momentum_residual": {"type": "number"},
-        "min_distance": {"type": ["number", "null"]}, "step_ms": {"type": "number"},
-        "relaxed": {"type": "array", "items": {"type": "string"}},
-        "active_pairs": {"type": "array", "items": {"type": "string"}},
-        "goal_rpy": {"type": ["array", "null"]}, "target_rpy": {"type": ["array", "null"]},
-        "s": _POINTS, "s_goal": _POINTS, "s_cmd": _POINTS,
-        "sim": {"type": "string"}, "prediction_gap": {"type": "number"}, "q_pred": {"type": ["array", "null"]},
-        "camera_message": {"type": "string"},
-    },
+_STEP_FIELDS = {
+    "step": {"type": "integer"}, "t": {"type": "number"}, "q": _NUMBERS, "v": _NUMBERS,
+    "mode": {"type": "string"}, "run_state": {"type": "string"}, "qp_status": {"type": "string"},
+    "orientation_error": {"type": ["number", "null"]}, "feature_error": {"type": ["number", "null"]},
+    "momentum_norm": {"type": "number"}, "momentum_residual": {"type": "number"},
+    "min_distance": {"type": ["number", "null"]}, "step_ms": {"type": "number"},
+    "relaxed": {"type": "array", "items": {"type": "string"}},
+    "active_pairs": {"type": "array", "items": {"type": "string"}},
+    "goal_rpy": {"type": ["array", "null"]}, "target_rpy": {"type": ["array", "null"]},
+    "s": _POINTS, "s_goal": _POINTS, "s_cmd": _POINTS,
+    "sim": {"type": "string"}, "prediction_gap": {"type": "number"}, "q_pred": {"type": ["array", "null"]},
+    "camera_message": {"type": "string"},
 }
+# Each control step is one message on each of these channels, every one stamped with `step` and `t`.
+STEP_CHANNELS = {
+    STEP_TOPIC: ("orbit_teleop.RobotState", ("q", "v", "mode", "run_state", "sim", "q_pred")),
+    TARGETS_TOPIC: ("orbit_teleop.Targets", ("goal_rpy", "target_rpy")),
+    FEATURES_TOPIC: ("orbit_teleop.ImageFeatures", ("s", "s_goal", "s_cmd", "camera_message")),
+    METRICS_TOPIC: ("orbit_teleop.Metrics", ("orientation_error", "feature_error", "momentum_norm",
+                                             "momentum_residual", "min_distance", "qp_status", "step_ms", "relaxed",
+                                             "prediction_gap")),
+    PAIRS_TOPIC: ("orbit_teleop.ActivePairs", ("active_pairs",)),
+}
+STEP_SCHEMAS = {topic: {"title": title, "type": "object", "required": ["step", "t", *keys],
+                        "properties": {k: _STEP_FIELDS[k] for k in ("step", "t", *keys)}}
+                for topic, (title, keys) in STEP_CHANNELS.items()}
+_ALL_STEP_KEYS = frozenset(k for _, keys in STEP_CHANNELS.values() for k in keys)
 COMMAND_SCHEMA = {
     "title": "orbit_teleop.CommandRecord",
     "type": "object",
@@ -89,7 +105,7 @@ class SessionWriter:
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="orbit-teleop")
         self._channels = {}
-        topics = [(STEP_TOPIC, STEP_SCHEMA), (COMMAND_TOPIC, COMMAND_SCHEMA), (TF_TOPIC, TF_SCHEMA)]
+        topics = [*STEP_SCHEMAS.items(), (COMMAND_TOPIC, COMMAND_SCHEMA), (TF_TOPIC, TF_SCHEMA)]
         for topic, schema in topics + ([(TREE_TOPIC, TREE_SCHEMA)] if self._tree else []):
             sid = self._writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
             self._channels[topic] = self._writer.register_channel(topic, "json", sid)
@@ -110,7 +126,9 @@ class SessionWriter:
 
     def step(self, rec: StepRecord) -> None:
         self._last_step_t = rec.t
-        self._add(STEP_TOPIC, rec.t, rec.to_json())
+        d = rec.to_json()
+        for topic, (_, keys) in STEP_CHANNELS.items():
+            self._add(topic, rec.t, {"step": d["step"], "t": d["t"], **{k: d[k] for k in keys}})
         ns = round(rec.t * 1e9)
         q = rec.q
         self._add(TF_TOPIC, rec.t, {
@@ -169,7 +187,8 @@ def read_recording(path: str | Path) -> Recording:
         raise RecordingError(f"{path}: cannot read: {e.strerror or e}") from None
     if not data.startswith(b"\x89MCAP0\r\n"):
         raise RecordingError(f"{path}: not an MCAP file (bad magic)")
-    metadata, steps, commands, other = None, [], [], {}
+    metadata, commands, other = None, [], {}
+    parts: dict[int, dict] = {}  # step -> its fields gathered from the step channels, in the order steps came
     complete, problem = True, ""
     channels: dict[int, Channel] = {}
     reader = StreamReader(io.BytesIO(data), skip_magic=False, validate_crcs=True)  # damaged data is not data
@@ -184,8 +203,8 @@ def read_recording(path: str | Path) -> Recording:
                 except ValueError:
                     problem = problem or f"a message on {topic} is not JSON"
                     continue
-                if topic == STEP_TOPIC:
-                    steps.append(StepRecord.from_json(payload))
+                if topic in STEP_CHANNELS:
+                    parts.setdefault(payload.get("step"), {}).update(payload)
                 elif topic == COMMAND_TOPIC:
                     commands.append(payload)
                 else:
@@ -195,17 +214,25 @@ def read_recording(path: str | Path) -> Recording:
             elif type(record).__name__ == "Footer":
                 break
     except Exception as e:  # a damaged chunk fails deep in the decoder (zstd, struct, ...): keep what came before
+        steps = _whole_steps(parts)
         complete = False
         name = type(e).__name__
         why = {"EndOfFile": "cut short", "CRCValidationError": "a chunk fails its checksum"}.get(
             name, f"{name}: {e}" if str(e) else name)
         problem = f"the file ends early or is damaged after {len(steps)} steps ({why})"
+    else:
+        steps = _whole_steps(parts)
     if complete and not data.endswith(b"\x89MCAP0\r\n"):
         complete = False
         problem = problem or f"the file has no summary (the writer did not close it); {len(steps)} steps readable"
     if metadata is None:
         raise RecordingError(f"{path}: an MCAP file without Orbit Teleop metadata (not a session recording)")
     return Recording(metadata, steps, commands, complete, problem, other)
+
+
+def _whole_steps(parts: dict[int, dict]) -> list[StepRecord]:
+    """The steps whose every channel was read (a cut file may end within a step: its last step is dropped)."""
+    return [StepRecord.from_json(d) for d in parts.values() if _ALL_STEP_KEYS <= d.keys()]
 
 
 def recover(path: str | Path, out: str | Path) -> Recording:

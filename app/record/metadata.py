@@ -48,7 +48,7 @@ def session_metadata(kind: str, robot_config, scenario_data: dict, settings, **e
     """`kind` is "scenario" (a headless run) or "session" (the server loop)."""
     return {
         "kind": kind,
-        "format": 1,
+        "format": 2,  # 2: a step is split over the step channels (1: all of it on /robot/state)
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "robot": robot_config.name,
         "robot_config_dir": str(robot_config.directory),
