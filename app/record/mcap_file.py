@@ -142,6 +142,7 @@ class SessionWriter:
             self._tree_sample = sample
             self._add(TREE_TOPIC, rec.t, self._tree.message(q, ns))
         self.steps += 1
+        self._last_flush_t = min(self._last_flush_t, rec.t)  # a session's Reset starts its clock again
         if rec.t - self._last_flush_t >= self._flush_s:
             self._flush()
         else:
