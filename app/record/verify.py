@@ -39,6 +39,8 @@ class Verification:
 
 
 def verify(rec: Recording) -> Verification:
+    if not rec.steps:
+        raise RecordingError(f"no control steps to compare ({rec.problem or 'the recording holds none'})")
     kind = rec.metadata.get("kind")
     if kind == "scenario":
         replayed = _replay_scenario(rec)
@@ -46,8 +48,6 @@ def verify(rec: Recording) -> Verification:
         replayed = _replay_session(rec)
     else:
         raise RecordingError(f"unknown recording kind {kind!r}")
-    if not rec.steps:
-        raise RecordingError(f"no control steps to compare ({rec.problem or 'the recording holds none'})")
     cut = rec.problem if not rec.complete else rec.metadata.get("recovered", "")
     result = _compare(rec.steps, replayed[: len(rec.steps)] if cut else replayed,
                       f"(incomplete recording: {cut})" if cut else "")
