@@ -33,14 +33,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
             raise ConfigError("--record", f"cannot write {args.record}: {e.strerror or e}") from None
     width = 30
 
+    terminal = sys.stderr.isatty()
+
     def progress(k: int, n: int) -> None:
-        if args.quiet or (k % max(1, n // 100) and k != n):
+        """A bar redrawn every 1 % on a terminal; in a log (CI, a pipe), one line every 10 %."""
+        if args.quiet or (k % max(1, n // (100 if terminal else 10)) and k != n):
             return
         done = int(width * k / n)
-        print(f"\r  {scenario.name} [{'#' * done}{'.' * (width - done)}] {100 * k // n:3d}%", end="", file=sys.stderr,
-              flush=True)
-        if k == n:
-            print(file=sys.stderr)
+        line = f"  {scenario.name} [{'#' * done}{'.' * (width - done)}] {100 * k // n:3d}%"
+        if terminal:
+            print(f"\r{line}", end="\n" if k == n else "", file=sys.stderr, flush=True)
+        else:
+            print(line, file=sys.stderr, flush=True)
 
     try:
         result = runner.run(progress, observer=writer.step if writer else None)
