@@ -265,3 +265,13 @@ def test_gains_changed_while_running_reach_the_controller(g1):
         run(s, 50)
         errors.append(s.feature_error())
     assert errors[1] < 0.8 * errors[0], errors
+
+
+def test_paused_at_q_d_the_status_has_the_minimum_distance(g1):
+    """Before the first step there is no QP solution, but the distance at q_d is known (97.5 mm on G1), not '-'."""
+    s = TeleopSession(default_scenario("g1"), robot=g1)
+    d = s.snapshot().min_distance
+    report = g1.config.directory / "capsules.toml"
+    from app.config.fields import read_toml
+
+    assert d == pytest.approx(read_toml(report)["report"]["min_distance_at_q_d_m"], abs=2e-5)

@@ -64,6 +64,7 @@ class TeleopSession:
         self.capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
         self._view_capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
         self._view_data = self.robot.model.createData()
+        self._rest_distance: tuple[bytes | None, float] = (None, float("inf"))  # (q, min distance) before a step
         self.sim = None
         self.camera = None
         self.limits = limits or TargetLimits()
@@ -438,6 +439,15 @@ class TeleopSession:
             q_pred=self.sim.q_pred.copy() if self.sim_name == "dynamic" else None, camera_message=self.camera.message,
         )
 
+    def _min_distance_at_rest(self) -> float:
+        """Before the first step there is no solution to read it from: the listed pairs at `q`, once per `q`."""
+        key = self.q.tobytes()
+        if self._rest_distance[0] != key:
+            pin.forwardKinematics(self.robot.model, self._view_data, self.q)
+            d = self._view_capsules.distances(*self._view_capsules.world_segments(self._view_data)).d
+            self._rest_distance = (key, float(d.min()) if len(d) else float("inf"))
+        return self._rest_distance[1]
+
     def capsule_view(self) -> CapsuleView:
         return CapsuleView.at(self._view_capsules, self.robot.model, self._view_data, self.q,
                               self.settings.d_activation)
@@ -470,7 +480,7 @@ class TeleopSession:
             feature_error=self.feature_error(),
             momentum_norm=float(np.linalg.norm(self.h)),
             momentum_residual=0.0 if res is None else res.momentum_residual,
-            min_distance=float("inf") if res is None else res.min_distance,
+            min_distance=self._min_distance_at_rest() if res is None else res.min_distance,
             qp_status=status if not vs or res is None or res.features_visible else
             f"features lost, holding: {self.camera.message or 'not all in view'}",
             relaxed=() if res is None else res.relaxed,
