@@ -422,3 +422,22 @@ def test_a_recording_of_the_first_format_still_reads(recorded, tmp_path):
         w.finish()
     rec = read_recording(old)
     assert rec.complete and rec.steps == full.steps[:50]
+
+
+def test_steps_are_joined_in_order_when_a_reset_starts_the_count_again(tmp_path):
+    """A session's Reset starts its step count and clock again: the reader joins each step's channel messages by
+    order, so steps with the same number stay apart."""
+    from app.record.records import StepRecord
+
+    w = SessionWriter(tmp_path / "reset.mcap", {"kind": "session"})
+    written = []
+    for n, step in enumerate([1, 2, 3, 1, 2]):
+        rec = StepRecord(step=step, t=0.01 * step, q=[float(n)] * 7, v=[0.0] * 6, mode="base_orientation",
+                         run_state="running", qp_status="ok", orientation_error=0.1 * n, feature_error=0.0,
+                         momentum_norm=0.0, momentum_residual=0.0, min_distance=0.05, step_ms=0.2)
+        w.step(rec)
+        written.append(rec)
+    w.close()
+    steps = read_recording(tmp_path / "reset.mcap").steps
+    assert [(s.step, s.q[0], s.orientation_error) for s in steps] == [
+        (r.step, r.q[0], r.orientation_error) for r in written]

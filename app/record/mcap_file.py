@@ -189,7 +189,9 @@ def read_recording(path: str | Path) -> Recording:
     if not data.startswith(b"\x89MCAP0\r\n"):
         raise RecordingError(f"{path}: not an MCAP file (bad magic)")
     metadata, commands, other = None, [], {}
-    parts: dict[int, dict] = {}  # step -> its fields gathered from the step channels, in the order steps came
+    # A step's messages come one after the other, `/robot/state` first: they are joined in that order (not by
+    # step number, which a session's Reset starts again).
+    parts: list[dict] = []
     complete, problem = True, ""
     channels: dict[int, Channel] = {}
     reader = StreamReader(io.BytesIO(data), skip_magic=False, validate_crcs=True)  # damaged data is not data
@@ -205,7 +207,10 @@ def read_recording(path: str | Path) -> Recording:
                     problem = problem or f"a message on {topic} is not JSON"
                     continue
                 if topic in STEP_CHANNELS:
-                    parts.setdefault(payload.get("step"), {}).update(payload)
+                    if topic == STEP_TOPIC or not parts or parts[-1].get("step") != payload.get("step"):
+                        parts.append(payload)
+                    else:
+                        parts[-1].update(payload)
                 elif topic == COMMAND_TOPIC:
                     commands.append(payload)
                 else:
@@ -231,9 +236,9 @@ def read_recording(path: str | Path) -> Recording:
     return Recording(metadata, steps, commands, complete, problem, other)
 
 
-def _whole_steps(parts: dict[int, dict]) -> list[StepRecord]:
+def _whole_steps(parts: list[dict]) -> list[StepRecord]:
     """The steps whose every channel was read (a cut file may end within a step: its last step is dropped)."""
-    return [StepRecord.from_json(d) for d in parts.values() if _ALL_STEP_KEYS <= d.keys()]
+    return [StepRecord.from_json(d) for d in parts if _ALL_STEP_KEYS <= d.keys()]
 
 
 def recover(path: str | Path, out: str | Path) -> Recording:
