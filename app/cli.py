@@ -340,6 +340,9 @@ def _cmd_export(args: argparse.Namespace) -> int:
     except RuntimeError as e:
         raise ConfigError("--html", str(e)) from None
     print(f"{args.file}: {len(rec.steps)} steps -> {len(written)} files in {args.out}")
+    if not args.html and (Path(args.out) / "replay").is_dir():
+        print(f"orbit-teleop: note: {Path(args.out) / 'replay'} is from an earlier export (--html rewrites it)",
+              file=sys.stderr)
     if args.html:
         print(f"3D replay: open {Path(args.out) / 'replay' / 'replay.html'} in a browser (it plays offline)")
     return 0
