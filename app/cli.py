@@ -273,7 +273,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     import shutil
     import tempfile
 
-    from app.record.mcap_file import RecordingError, read_recording, recover
+    from app.record.mcap_file import RecordingError, read_recording, rewrite
 
     path = Path(args.file)
     try:
@@ -289,7 +289,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".mcap", dir=path.parent)
     os.close(fd)
     try:
-        recover(path, tmp)
+        rewrite(rec, tmp)
         shutil.copymode(path, tmp)
         shutil.copy2(path, backup)
         os.replace(tmp, path)

@@ -179,14 +179,17 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
     camera_hz = t.float("camera_hz", Scenario.camera_hz, positive=True, maximum=1.0 / dt)
 
     bt = t.table("board", {})
-    for key in ("distance_m", "size_m"):  # `board_distance_m` at the top level is the same as [board] distance_m
-        if t.has(f"board_{key}") and bt.has(key):
+
+    def board_float(key: str, default: float, **bounds) -> float:
+        """`board_<key>` at the top level is the same as [board] <key>."""
+        if not t.has(f"board_{key}"):
+            return bt.float(key, default, **bounds)
+        if bt.has(key):
             raise t.error(f"board_{key}", f"given twice: here and as [board] {key}")
-    size_m = (t if t.has("board_size_m") else bt).float("board_size_m" if t.has("board_size_m") else "size_m",
-                                                         Board.size_m, positive=True, maximum=5.0)
-    distance_m = (t if t.has("board_distance_m") else bt).float(
-        "board_distance_m" if t.has("board_distance_m") else "distance_m", Board.distance_m, minimum=0.2,
-        maximum=20.0)
+        return t.float(f"board_{key}", default, **bounds)
+
+    size_m = board_float("size_m", Board.size_m, positive=True, maximum=5.0)
+    distance_m = board_float("distance_m", Board.distance_m, minimum=0.2, maximum=20.0)
     board = Board(
         distance_m=distance_m,
         size_m=size_m,

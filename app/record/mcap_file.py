@@ -242,9 +242,15 @@ def _whole_steps(parts: list[dict]) -> list[StepRecord]:
 
 
 def recover(path: str | Path, out: str | Path) -> Recording:
-    """Rewrites what is readable in `path` as a complete file `out` (with summary and index). Its metadata says
-    it was recovered and why, so that `verify` compares the prefix the file holds."""
+    """Rewrites what is readable in `path` as a complete file `out` (with summary and index)."""
     rec = read_recording(path)
+    rewrite(rec, out)
+    return rec
+
+
+def rewrite(rec: Recording, out: str | Path) -> None:
+    """`rec` as a complete file `out`. Its metadata says if it was recovered and why, so that `verify` compares
+    the prefix the file holds."""
     metadata = dict(rec.metadata)
     if not rec.complete:
         metadata["recovered"] = rec.problem
@@ -259,7 +265,6 @@ def recover(path: str | Path, out: str | Path) -> Recording:
     for c in cmds[k:]:
         writer.command(CommandRecord(**c))
     writer.close()
-    return rec
 
 
 def check_indexed(path: str | Path) -> int:
