@@ -18,7 +18,7 @@ import numpy as np
 
 from app.config.controller import CONTROLLERS, MODES, ControllerSettings, is_orientation
 from app.config.errors import ConfigError
-from app.config.fields import Table, check_vector, read_toml
+from app.config.fields import Table, check_float, check_vector, read_toml
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -28,6 +28,7 @@ else:  # pragma: no cover
 SIMULATIONS = ("kinematic", "dynamic")
 FEATURE_SOURCES = ("projected", "rendered")
 MARKERS = ("red", "green", "blue", "yellow")
+MAX_ANGLE_DEG = 360.0  # every `*_rpy_deg` entry, as in the browser: a turn is planned in waypoints per revolution
 
 
 @dataclass(frozen=True)
@@ -250,13 +251,13 @@ def _parse_target(t: Table, mode: str, allow_at: bool = False) -> Target:
         for vs_key in ("desired_camera_rpy_deg", "desired_image_points"):
             if t.has(vs_key):
                 raise t.error(vs_key, f'a visual-servoing target: mode = "{mode}" takes base_rpy_deg')
-        target = Target(base_rpy=np.radians(t.vector("base_rpy_deg", 3)))
+        target = Target(base_rpy=np.radians(_angles_deg(t, "base_rpy_deg")))
     else:
         has_rpy, has_points = t.has("desired_camera_rpy_deg"), t.has("desired_image_points")
         if has_rpy == has_points:
             raise t.error("desired_camera_rpy_deg", "give exactly one of desired_camera_rpy_deg, desired_image_points")
         if has_rpy:
-            target = Target(desired_camera_rpy=np.radians(t.vector("desired_camera_rpy_deg", 3)))
+            target = Target(desired_camera_rpy=np.radians(_angles_deg(t, "desired_camera_rpy_deg")))
         else:
             raw = t.raw("desired_image_points")
             if not isinstance(raw, list) or len(raw) != 4:
@@ -266,3 +267,11 @@ def _parse_target(t: Table, mode: str, allow_at: bool = False) -> Target:
             target = Target(desired_image_points=pts)
     t.finish()
     return target
+
+
+def _angles_deg(t: Table, name: str) -> np.ndarray:
+    """Three angles in degrees, each within +-MAX_ANGLE_DEG (a larger one would be planned as that many turns)."""
+    rpy = t.vector(name, 3)
+    for i, angle in enumerate(rpy):
+        check_float(f"{t.key(name)}[{i}]", float(angle), -MAX_ANGLE_DEG, MAX_ANGLE_DEG, source=t.source)
+    return rpy

@@ -300,6 +300,9 @@ def write_outputs(result: RunResult, out_dir: Path) -> None:
 
 
 def check_features_in_image(s: np.ndarray, camera: CameraConfig, margin_px: float, key: str, source=None) -> None:
+    if 2.0 * margin_px >= min(camera.width_px, camera.height_px):
+        raise ConfigError("image_margin_px", f"{margin_px:g} px leaves no image inside a {camera.width_px} x "
+                                             f"{camera.height_px} camera", source)
     inside = camera.in_image(s, margin_px)
     if not np.all(inside):
         uv = camera.to_pixels(s)[int(np.argmin(inside))]

@@ -27,7 +27,7 @@ import pinocchio as pin
 from app.config.controller import CONTROLLERS, check_mode, is_orientation
 from app.config.errors import ConfigError
 from app.config.fields import check_float
-from app.config.scenario import FEATURE_SOURCES, SIMULATIONS, Scenario, load_scenario
+from app.config.scenario import FEATURE_SOURCES, MAX_ANGLE_DEG, SIMULATIONS, Scenario, load_scenario
 from app.control.factory import make_controller
 from app.control.reorient import orientation_waypoints
 from app.model.capsules import CapsuleSet
@@ -273,8 +273,8 @@ class TeleopSession:
 
     def _on_SetOrientationTarget(self, c: cmd.SetOrientationTarget) -> str:
         rpy = cmd.as_finite("Target roll/pitch/yaw", c.rpy, (3,))
-        if np.any(np.abs(rpy) > 2 * np.pi):
-            raise ConfigError("Target roll/pitch/yaw", "angles must be within +-360 deg")
+        if np.any(np.abs(rpy) > np.radians(MAX_ANGLE_DEG)):
+            raise ConfigError("Target roll/pitch/yaw", f"angles must be within +-{MAX_ANGLE_DEG:g} deg")
         self.R_goal = pin.rpy.rpyToMatrix(*rpy)
         # A turn beyond 150 deg about one world axis (360 deg yaw is the start orientation as a matrix): waypoints
         # along the way, handed to the reorientation planner
