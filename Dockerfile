@@ -1,7 +1,7 @@
 # Orbit Teleop in a container, installed exactly as the README does (make + the pinned lock file).
 FROM python:3.11-slim-bookworm
-# make for the install; Mesa EGL (llvmpipe) for the rendered head camera of the dynamic simulation.
-RUN apt-get update && apt-get install -y --no-install-recommends make libegl1 libegl-mesa0 libgl1-mesa-dri \
+# make and g++ for the install (the compiled core); Mesa EGL (llvmpipe) for the rendered head camera of the dynamic simulation.
+RUN apt-get update && apt-get install -y --no-install-recommends make g++ libegl1 libegl-mesa0 libgl1-mesa-dri \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /opt/orbit-teleop
 COPY . .

@@ -2,15 +2,22 @@
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
+DEPS := $(VENV)/.deps
 STAMP := $(VENV)/.installed
+# The compiled core's sources: editing one rebuilds the core (incrementally, in build/) on the next make.
+CORE_SOURCES := CMakeLists.txt $(wildcard cmake/*.cmake) $(shell find app -name '*.cpp' -o -name '*.hpp' -o -name '*.h')
 
 .PHONY: run scenario test lint bench capsules clean
 
-$(STAMP): requirements.lock pyproject.toml
+$(DEPS): requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --upgrade --quiet pip
 	$(BIN)/python -m pip install --quiet -r requirements.lock
-	$(BIN)/python -m pip install --quiet --no-deps -e .
+	touch $(DEPS)
+
+# Needs a C++17 compiler (g++ or clang++); a failed build stops here, naming what is missing.
+$(STAMP): $(DEPS) pyproject.toml $(CORE_SOURCES)
+	$(BIN)/python -m pip install --quiet --no-build-isolation --no-deps -e .
 	touch $(STAMP)
 
 # The browser app on the default robot: open the address it prints.
@@ -37,4 +44,4 @@ capsules: $(STAMP)
 	$(BIN)/orbit-teleop capsules $(ROBOT)
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) build runs .pytest_cache
