@@ -69,6 +69,22 @@ def test_shipped_scenario_meets_its_bounds(name, g1):
         pytest.fail(f"scenario {name} has no bound in this test: add one")
 
 
+LARGE_TURNS = [(0, 180, 0), (180, 0, 0), (0, -180, 0), (120, -90, 150), (90, 90, 0), (45, 135, -60)]
+SHIPPED_REORIENT = [(0, 180, 0), (180, 0, 0), (120, -90, 150)]  # run in reorient mode by the shipped scenarios
+
+
+@pytest.mark.parametrize("mode, rpy", [("base_orientation", t) for t in LARGE_TURNS]
+                         + [("reorient", t) for t in LARGE_TURNS if t not in SHIPPED_REORIENT])
+def test_large_turns_at_the_defaults_within_8_s(mode, rpy, g1):
+    """From rest, every gain at its default (the browser's and any scenario's without them): within 1 deg in 8 s."""
+    scenario = load_scenario(SCENARIOS / "g1_yaw_90.toml", [f'mode="{mode}"', f"target.base_rpy_deg={list(rpy)}",
+                                                           "duration_s=9"])
+    s = ScenarioRunner(scenario, robot=g1).run().summary
+    check_hard_bounds(s)
+    assert s["min_capsule_distance_all_pairs_m"] >= s["safety_margin_m"] - 1e-3
+    assert s["time_to_within_1_deg_s"] is not None and s["time_to_within_1_deg_s"] <= 8.0, s["time_to_within_1_deg_s"]
+
+
 @pytest.mark.parametrize("axis", ["yaw", "pitch", "roll"])
 def test_talos_runs_the_orientation_scenarios(axis):
     """Talos's joint ranges stop it short of 90 deg pitch and roll (README): physics and safety still hold."""

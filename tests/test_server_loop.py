@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from app.config.errors import ConfigError
+from app.config.scenario import Board
 from app.server import commands as cmd
 from app.server.loop import LoopProcess, LoopSpec
 from app.sim.world import BoardWorld, desired_features_from_rotation
@@ -98,7 +99,7 @@ def test_visual_servoing_mode_and_live_gains(fresh, g1):
     assert s.mode == "visual_servoing" and s.feature_error == 0.0
     refused = fresh.request(cmd.SetController("placo"))
     assert not refused.ok and "base-orientation" in refused.message
-    world = BoardWorld(g1, 1.5, 0.6, g1.q_d)
+    world = BoardWorld(g1, Board.distance_m, Board.size_m, g1.q_d)  # the default session's board
     goal = desired_features_from_rotation(world.oMc0, world.corners, np.array([5 * DEG, -10 * DEG, 0.0]), g1.camera)
     np.testing.assert_allclose(world.features(g1.q_d).s, s.s, atol=1e-12)
     assert fresh.request(cmd.SetFeatureTarget(goal)).ok

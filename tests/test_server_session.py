@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from app.config.errors import ConfigError
-from app.config.scenario import Occlusion
+from app.config.scenario import Board, Occlusion
 from app.server import commands as cmd
 from app.server.session import TeleopSession, default_scenario
 from app.ui.camera_view import clamp_to_image, pattern_edit
@@ -251,7 +251,7 @@ def test_gains_changed_while_running_reach_the_controller(g1):
     run(s, 400)
     assert s.settings.d_s == 0.05 and s.step_record().min_distance > 0.049
 
-    world = BoardWorld(g1, 1.5, 0.6, g1.q_d)
+    world = BoardWorld(g1, Board.distance_m, Board.size_m, g1.q_d)  # the default session's board
     goal = desired_features_from_rotation(world.oMc0, world.corners, np.array([5 * DEG, -10 * DEG, 0.0]), g1.camera)
     errors = []
     for lam in (None, 4.0):
@@ -262,9 +262,9 @@ def test_gains_changed_while_running_reach_the_controller(g1):
         run(s, 100)
         if lam is not None:
             s.apply(cmd.SetGains(lambda_=lam))
-        run(s, 50)
+        run(s, 200)
         errors.append(s.feature_error())
-    assert errors[1] < 0.8 * errors[0], errors
+    assert errors[1] < 0.5 * errors[0], errors
 
 
 def test_paused_at_q_d_the_status_has_the_minimum_distance(g1):

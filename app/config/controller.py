@@ -17,7 +17,7 @@ class ControllerSettings:
     dt: float = 0.01
     lambda_: float = 1.0  # visual servoing gain
     k_posture: float = 1.0
-    k_orientation: float = 1.0
+    k_orientation: float = 2.5  # 1/s: the one-shot finish of a large turn within the gaits' 8 s (docs/reorientation.md)
     eps: float = 1e-3  # level-2 regularization on ||v||^2
     mu: float = 0.05  # level-1 weight on ||v_j - v_prev,j||^2 (against step-to-step reversals)
     mu_posture: float = 5.0  # level-2 weight on ||v_j - v_prev,j||^2 (the posture level's, likewise)

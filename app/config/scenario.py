@@ -48,8 +48,8 @@ class TargetChange:
 
 @dataclass(frozen=True)
 class Board:
-    distance_m: float = 1.0
-    size_m: float = 0.3
+    distance_m: float = 1.5
+    size_m: float = 0.3  # a larger board leaves a 320 x 240 image at a 25 deg pan
     marker_radius_m: float | None = None  # the rendered discs; default a tenth of the size
 
     @property

@@ -532,11 +532,12 @@ def _first(names: list[str], n: int = 4) -> str:
 
 def default_scenario(robot: str, overrides: list[str] | None = None) -> Scenario:
     """The interactive session without a scenario file: base-orientation mode, the paper's controller, default
-    settings, a 0.6 m board 1.5 m ahead of the camera; `overrides` as in `--set key=value`."""
+    settings and board (the scenario defaults: what a scenario file without those keys gets too); `overrides` as in
+    `--set key=value`."""
     from app.config.scenario import apply_overrides, parse_scenario
 
     data = {"name": "interactive", "robot": robot, "mode": "base_orientation", "controller": "hierarchy",
-            "duration_s": 3600.0, "board": {"distance_m": 1.5, "size_m": 0.6}, "target": {"base_rpy_deg": [0, 0, 0]}}
+            "duration_s": 3600.0, "target": {"base_rpy_deg": [0, 0, 0]}}
     data = apply_overrides(data, overrides or [])
     try:
         return parse_scenario(data, source="--set", default_name="interactive")
