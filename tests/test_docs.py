@@ -415,7 +415,7 @@ def bench_rows() -> dict[str, BenchRow]:
     heads = [i for i, line in enumerate(lines) if re.match(r"^#{1,6}\s", line)] + [len(lines)]
     rows: dict[str, BenchRow] = {}
     for i, header, cells in table_rows(lines):
-        for anchor in re.findall(r"<a\s+id=\"([^\"]+)\"", lines[i]):
+        for anchor in re.findall(r"<a\s+(?:id|name)=\"([^\"]+)\"", lines[i]):
             assert anchor not in rows, f"docs/benchmarks.md: anchor #{anchor} twice"
             start = max(h for h in heads if h <= i)
             end = min(h for h in heads if h > i)
