@@ -285,6 +285,10 @@ def test_every_command_in_shell_blocks_parses_and_names_what_exists():
             elif argv[0] == "make":
                 check_make(argv[1:], where)
                 checked["make"] += 1
+            elif "pytest" in argv:
+                for token in argv:
+                    if token.startswith("tests/"):
+                        assert (ROOT / token.split("::")[0]).is_file(), f"{where}: no test file {token}"
     assert checked["orbit-teleop"] >= 20 and checked["make"] >= 3, checked
 
 
