@@ -2,7 +2,9 @@
 
 All figures from one run on one machine: the head camera's frame rate at its resolution (render RGB and depth,
 then detect the markers), and the real-time factor (simulated seconds per wall-clock second) of closed-loop
-scenario runs, kinematic and dynamic, without and with the rendered camera at its rate.
+scenario runs, kinematic and dynamic, without and with the rendered camera at its rate. Dynamic runs also say
+where a control period's simulation time goes (the kinematic prediction, the servo's once-per-period work, the
+physics steps), beside the floor: one MuJoCo RK4 step alone.
 """
 
 from __future__ import annotations
@@ -55,10 +57,40 @@ def _real_time_factor(path, overrides: list[str]) -> dict:
     t0 = time.perf_counter()
     result = runner.run()
     wall = time.perf_counter() - t0
-    return {"scenario": scenario.name, "sim": scenario.sim, "features": scenario.features,
-            "simulated_s": scenario.duration_s, "wall_s": wall, "real_time_factor": scenario.duration_s / wall,
-            **{k: result.summary[k] for k in ("final_orientation_error_deg", "final_feature_error")
-               if k in result.summary}}
+    run = {"scenario": scenario.name, "sim": scenario.sim, "features": scenario.features,
+           "simulated_s": scenario.duration_s, "wall_s": wall, "real_time_factor": scenario.duration_s / wall,
+           **{k: result.summary[k] for k in ("final_orientation_error_deg", "final_feature_error")
+              if k in result.summary}}
+    timing = getattr(runner.sim, "timing", None)
+    if timing is not None and timing["periods"]:
+        n = timing["periods"]
+        run["sim_ms_per_period"] = {k.removesuffix("_s"): v / n * 1e3 for k, v in timing.items() if k != "periods"}
+        run["control_and_rest_ms_per_period"] = wall / n * 1e3 - sum(run["sim_ms_per_period"].values())
+    return run
+
+
+def _physics_step_floor(robot_name: str, steps: int = 2000) -> dict:
+    """One MuJoCo RK4 step alone (no servo), the floor of the dynamic simulation's 1 kHz loop: the median of
+    batches of 100 steps from a moving state."""
+    import mujoco
+
+    from app.model.robot_model import RobotModel
+    from app.sim.dynamic import DynamicSimulation
+
+    robot = RobotModel.load(robot_name)
+    sim = DynamicSimulation(robot)
+    v = np.zeros(robot.nv)
+    v[6:] = np.random.default_rng(0).normal(scale=0.3, size=robot.n)
+    sim.reset(robot.q_d, v)
+    m, d = sim.model, sim.data
+    batches = []
+    for _ in range(steps // 100):
+        t0 = time.perf_counter()
+        for _ in range(100):
+            mujoco.mj_step(m, d)
+        batches.append((time.perf_counter() - t0) / 100)
+    return {"physics_dt": sim.physics_dt, "mj_step_us_median": float(np.median(batches) * 1e6),
+            "mj_step_us_min": float(np.min(batches) * 1e6)}
 
 
 def run_dynamics_benchmark(seconds: float = 10.0, robot: str = "g1", frames: int = 200, log=None) -> dict:
@@ -73,9 +105,24 @@ def run_dynamics_benchmark(seconds: float = 10.0, robot: str = "g1", frames: int
                             (vs, ['sim="dynamic"', 'features="rendered"']), (vs, ['features="rendered"'])):
         log(f"closed loop: {path.stem} {' '.join(overrides) or 'kinematic'} ...")
         runs.append(_real_time_factor(path, [d, *overrides]))
-    report = {"robot": robot, "camera": camera, "runs": runs}
+    log("physics floor: MuJoCo RK4 steps alone ...")
+    report = {"robot": robot, "machine": _machine(), "camera": camera, "runs": runs,
+              "physics_floor": _physics_step_floor(robot)}
     _print_table(report)
     return report
+
+
+def _machine() -> dict:
+    """The CPU by name (from /proc/cpuinfo; `platform.processor()` is empty on Linux) and the core count."""
+    import os
+    from pathlib import Path
+
+    cpu = ""
+    info = Path("/proc/cpuinfo")
+    if info.exists():
+        cpu = next((line.split(":", 1)[1].strip() for line in info.read_text().splitlines()
+                    if line.startswith("model name")), "")
+    return {"cpu": cpu, "cores": os.cpu_count()}
 
 
 def _print_table(r: dict) -> None:
@@ -85,4 +132,12 @@ def _print_table(r: dict) -> None:
              f"{'scenario':<22}{'sim':<11}{'features':<11}{'x real time':>12}"]
     for run in r["runs"]:
         lines.append(f"{run['scenario']:<22}{run['sim']:<11}{run['features']:<11}{run['real_time_factor']:>12.1f}")
+    for run in r["runs"]:
+        if "sim_ms_per_period" in run:
+            parts = ", ".join(f"{k} {v:.3f}" for k, v in run["sim_ms_per_period"].items())
+            lines.append(f"{run['scenario']} {run['sim']} {run['features']}: per control period (ms) {parts}, "
+                         f"controller and the rest {run['control_and_rest_ms_per_period']:.3f}")
+    f = r["physics_floor"]
+    lines.append(f"one MuJoCo RK4 step alone: {f['mj_step_us_median']:.1f} us median (min {f['mj_step_us_min']:.1f}), "
+                 f"physics_dt {f['physics_dt']} s; machine: {r['machine']['cpu']}, {r['machine']['cores']} cores")
     print("\n".join(lines), file=sys.stderr)

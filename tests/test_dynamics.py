@@ -22,8 +22,9 @@ from app.config.errors import ConfigError
 from app.config.scenario import load_scenario
 from app.runner.compare import compare_dynamics
 from app.runner.run import ScenarioRunner
+from app.sim.dynamic import DynamicSimulation
 from app.sim.mujoco_model import HEAD_CAMERA, MujocoState, build_model
-from app.sim.servo import HermiteReference
+from app.sim.servo import HermiteReference, JointServo
 from tests.conftest import SCENARIOS
 
 ORIENTATION = ("g1_yaw_90", "g1_pitch_90", "g1_roll_90")
@@ -181,6 +182,83 @@ def test_hermite_reference_passes_through_the_kinematic_points():
         np.testing.assert_array_equal(a_h, 0.0)
 
 
+def test_hermite_samples_are_the_reference_at_each_time():
+    rng = np.random.default_rng(3)
+    ref = HermiteReference(rng.normal(size=4))
+    ref.next_period(rng.normal(size=4), 0.01)
+    ref.next_period(rng.normal(size=4), 0.01)
+    taus = np.array([-0.001, 0.0, 0.0025, 0.007, 0.01, 0.02])
+    q, v, a = ref.sample(taus)
+    assert q.shape == v.shape == a.shape == (len(taus), 4)
+    for k, tau in enumerate(taus):
+        s = min(max(tau / 0.01, 0.0), 1.0)
+        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, 3 * s**2 - 2 * s**3, s**3 - s**2
+        expected = h00 * ref.q0 + h10 * 0.01 * ref.v0 + h01 * ref.q1 + h11 * 0.01 * ref.v1
+        np.testing.assert_allclose(q[k], expected, atol=1e-14)
+        for x, y in zip((q[k], v[k], a[k]), ref.at(tau), strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
+# --- the servo ---------------------------------------------------------------------------------------------------
+
+
+def mass_matrix_and_bias(model, data, state):
+    """MuJoCo's `M` and `qfrc_bias` at the state in `data`, in Pinocchio's base-first dof order."""
+    mujoco.mj_forward(model, data)
+    M = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, M)
+    p = np.concatenate([np.arange(6), state.qvel_joints])
+    return M[np.ix_(p, p)], data.qfrc_bias[p].copy()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_feedforward_map_gives_the_joints_the_reference_acceleration(g1, mj, seed):
+    """`tau_ff = S a_ref + c` from the once-per-period map is the free-base inverse dynamics: applied alone, the
+    joints accelerate at `a_ref` whatever the base does."""
+    model, data, state = mj
+    rng = np.random.default_rng(seed)
+    q, v = random_state(g1, rng)
+    state.to_mujoco(q, v, data.qpos, data.qvel)
+    data.qfrc_applied[:] = 0.0
+    M, bias = mass_matrix_and_bias(model, data, state)
+    servo = JointServo(np.ones(g1.n), 30.0, 1.0)
+    S, c = servo.feedforward_map(M, bias)
+    a_ref = 10.0 * rng.normal(size=(3, g1.n))  # rows: samples in time, as the simulation passes them
+    tau_ff = servo.controls(np.zeros_like(a_ref), np.zeros_like(a_ref), a_ref, S, c)
+    for a, tau in zip(a_ref, tau_ff, strict=True):
+        state.joint_vector_to_mujoco(tau, data.qfrc_applied)
+        mujoco.mj_forward(model, data)
+        np.testing.assert_allclose(data.qacc[state.qvel_joints], a, rtol=1e-9, atol=1e-8)
+    np.testing.assert_allclose(S, S.T, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(S) > 0.0)
+    without = JointServo(np.ones(g1.n), 30.0, 1.0, feedforward=False)
+    zero = np.zeros(g1.n)
+    np.testing.assert_array_equal(without.controls(zero, zero, a_ref[0], *without.feedforward_map(M, bias)), 0.0)
+    data.qfrc_applied[:] = 0.0
+
+
+def test_servo_torque_is_computed_at_each_physics_step_start_and_held(g1):
+    """A 1 kHz digital servo: the torque of a physics step is the servo law at the state measured at its start,
+    with the reference at the step's midpoint."""
+    sim = DynamicSimulation(g1)
+    rng = np.random.default_rng(5)
+    q = sim.q
+    for _ in range(5):
+        v_cmd = np.zeros(g1.nv)
+        v_cmd[6:] = 0.3 * rng.normal(size=g1.n)
+        q, _ = sim.step(q, v_cmd, 0.01)
+    qpos0, qvel0 = sim.data.qpos.copy(), sim.data.qvel.copy()
+    q, _ = sim.step(q, v_cmd, sim.physics_dt)  # one physics step: its torque is left in qfrc_applied
+    data = mujoco.MjData(sim.model)
+    data.qpos[:], data.qvel[:] = qpos0, qvel0
+    M, bias = mass_matrix_and_bias(sim.model, data, sim.state)
+    qj, vj = sim.state.qpos_joints, sim.state.qvel_joints
+    expected = sim.servo.torque(M, bias, qpos0[qj], qvel0[vj], *sim.reference.at(0.5 * sim.physics_dt))
+    np.testing.assert_allclose(sim.data.qfrc_applied[vj], expected, rtol=1e-10, atol=1e-10)
+    np.testing.assert_array_equal(sim.data.qfrc_applied[:6], 0.0)  # internal torques only: the base is free
+    assert np.max(np.abs(expected)) > 0.1  # N m: else the comparison would not test it
+
+
 # --- closed loop on physics ----------------------------------------------------------------------------------------
 
 
@@ -335,10 +413,10 @@ def test_good_dynamic_and_camera_keys_are_read():
 
 def test_a_diverging_simulation_is_an_error_not_a_silent_reset(g1):
     """MuJoCo resets a diverged simulation to its initial state with only a warning; here it is an error."""
-    from app.sim.dynamic import DynamicSimulation
-
     sim = DynamicSimulation(g1)
-    sim.servo.kp = sim.servo.kp * 1e4  # far too stiff for a 1 ms step
+    stiff = JointServo(np.ones(g1.n), 1.0, 1.0)
+    stiff.kp, stiff.kd = sim.servo.kp * 1e4, sim.servo.kd  # far too stiff for a 1 ms step
+    sim.set_servo(stiff)
     v = np.zeros(g1.nv)
     v[6] = 0.5
     q = sim.q

@@ -2,8 +2,10 @@
 physics lets it.
 
 Every control period the controller's command `v` (computed on the state this simulation measured) becomes the
-servos' reference (`app.sim.servo`), and physics runs `dt / physics_dt` steps with the servo torques recomputed
-at each (a 1 kHz servo by default). What comes back is the measured state `(q, v)` in Pinocchio's conventions.
+servos' reference (`app.sim.servo`), and physics runs `dt / physics_dt` steps (a 1 kHz servo by default). The
+servo is MuJoCo's own actuators: once per period Python takes the feed-forward map at the measured state and the
+reference part of the torque for each physics step; MuJoCo applies the PD part at every integrator stage. What
+comes back is the measured state `(q, v)` in Pinocchio's conventions.
 
 Beside it runs the kinematic prediction: the same commands integrated by the controller's own model
 (`KinematicSimulation`, momentum-conserving), whose joints are the servo reference's points. The angle between the
@@ -12,6 +14,8 @@ two base orientations is how far physics departs from what the controller believ
 
 from __future__ import annotations
 
+import time
+
 import mujoco
 import numpy as np
 import pinocchio as pin
@@ -19,7 +23,7 @@ import pinocchio as pin
 from app.model.robot_model import RobotModel
 from app.sim.kinematic import KinematicSimulation
 from app.sim.mujoco_model import MujocoState, build_model
-from app.sim.servo import HermiteReference, JointServo, apparent_joint_inertia
+from app.sim.servo import HermiteReference, JointServo, apparent_joint_inertia, hermite_basis
 
 _DIVERGED = (int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQVEL),
              int(mujoco.mjtWarning.mjWARN_BADQPOS))
@@ -34,8 +38,13 @@ class DynamicSimulation:
         self.state = MujocoState(robot, self.model)
         cfg = robot.config.dynamics
         self._perm = np.concatenate([np.arange(6), self.state.qvel_joints])  # Pinocchio dof order -> MuJoCo dof
+        if self.model.nq != self.model.nv + 1:
+            raise ValueError("the dynamic simulation takes a free base and 1-dof joints only")
+        self._to_mj = np.argsort(self.state.qvel_joints)  # a joint vector in Pinocchio order -> MuJoCo's order
+        self._perm_ix = np.ix_(self._perm, self._perm)
+        self._basis: dict[tuple[int, float], np.ndarray] = {}  # (steps per period, dt) -> the Hermite basis
         self._M = np.zeros((self.model.nv, self.model.nv))
-        self.servo = JointServo(self._joint_inertia(robot.q_d), cfg.servo_hz, cfg.damping_ratio, cfg.feedforward)
+        self.set_servo(JointServo(self._joint_inertia(robot.q_d), cfg.servo_hz, cfg.damping_ratio, cfg.feedforward))
         self.prediction = KinematicSimulation(robot)
         self._pin_data = robot.model.createData()
         self.reset(robot.q_d)
@@ -46,10 +55,13 @@ class DynamicSimulation:
         mujoco.mj_forward(self.model, self.data)
         return apparent_joint_inertia(self._mass_matrix())
 
+    def set_servo(self, servo: JointServo) -> None:
+        self.servo = servo
+        self._kp, self._kd = servo.kp[self._to_mj], servo.kd[self._to_mj]
+
     def _mass_matrix(self) -> np.ndarray:
         mujoco.mj_fullM(self.model, self.data, self._M)
-        p = self._perm
-        return self._M[np.ix_(p, p)]
+        return self._M[self._perm_ix]
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> None:
         """At `q` with velocity `v` (default rest); the prediction starts from the same state."""
@@ -65,6 +77,7 @@ class DynamicSimulation:
         self.reference.v1 = v[6:].copy()
         self.q_pred = self.q.copy()
         self.time = 0.0
+        self.timing = {"prediction_s": 0.0, "servo_s": 0.0, "physics_s": 0.0, "periods": 0}
 
     def step(self, q: np.ndarray, v_cmd: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """One control period under command `v_cmd`; `q` must be the state this simulation last returned (the
@@ -78,20 +91,25 @@ class DynamicSimulation:
         q1 = np.clip(ref.q1 + v_cmd[6:] * dt, np.minimum(lim.q_lower, ref.q1), np.maximum(lim.q_upper, ref.q1))
         v = v_cmd.copy()
         v[6:] = (q1 - ref.q1) / dt
+        t0 = time.perf_counter()
         self.q_pred, _ = self.prediction.step(self.q_pred, v.copy(), dt)
         ref.next_period(v[6:], dt)
+        t1 = time.perf_counter()
         m, d = self.model, self.data
         n_sub = max(1, round(dt / self.physics_dt))
-        qj, vj = self.state.qpos_joints, self.state.qvel_joints
-        tau = np.zeros(m.nv)
-        for i in range(n_sub):
-            q_ref, v_ref, a_ref = ref.at((i + 0.5) * self.physics_dt)
-            mujoco.mj_forward(m, d)
-            M = self._mass_matrix()
-            bias = d.qfrc_bias[self._perm]
-            tau[vj] = self.servo.torque(M, bias, d.qpos[qj], d.qvel[vj], q_ref, v_ref, a_ref)
-            d.qfrc_applied[:] = tau
+        u = self._servo_controls(n_sub, dt)
+        t2 = time.perf_counter()
+        # A 1 kHz digital servo: the torque is computed from the state at each physics step's start and held
+        # over it. (The PD law inside MuJoCo's RK4 stages, as an actuator, made the momentum drift 1e-5..1e-3.)
+        tau, qpos, qvel, kp, kd = d.qfrc_applied, d.qpos[7:], d.qvel[6:], self._kp, self._kd
+        for u_i in u:
+            tau[6:] = u_i - kp * qpos - kd * qvel
             mujoco.mj_step(m, d)
+        timing = self.timing
+        timing["prediction_s"] += t1 - t0
+        timing["servo_s"] += t2 - t1
+        timing["physics_s"] += time.perf_counter() - t2
+        timing["periods"] += 1
         self.time += n_sub * self.physics_dt
         bad = sum(d.warning[w].number for w in _DIVERGED)
         if bad:
@@ -99,6 +117,18 @@ class DynamicSimulation:
                                f"gains are too stiff for physics_dt = {self.physics_dt} s")
         self.q, self.v = self.state.from_mujoco(d.qpos, d.qvel)
         return self.q, self.v
+
+    def _servo_controls(self, n_sub: int, dt: float) -> np.ndarray:
+        """The actuators' reference part for each of the period's `n_sub` physics steps (n_sub x n), sampled at
+        each step's midpoint, with the feed-forward map taken at the measured state."""
+        m, d = self.model, self.data
+        mujoco.mj_forward(m, d)  # the mass matrix and bias at the measured state (mj_step leaves a stage's)
+        S, c = self.servo.feedforward_map(self._mass_matrix(), d.qfrc_bias[self._perm])
+        B = self._basis.get((n_sub, dt))
+        if B is None:
+            B = self._basis[(n_sub, dt)] = hermite_basis((np.arange(n_sub) + 0.5) * self.physics_dt / dt, dt)
+        q_ref, v_ref, a_ref = self.reference.sample_basis(B)
+        return self.servo.controls(q_ref, v_ref, a_ref, S, c)[:, self._to_mj]
 
     def integrated_momentum(self, q: np.ndarray, q_next: np.ndarray, dt: float) -> np.ndarray:
         """The momentum [linear; angular] of the simulated state after the step (physics conserves it, up to the

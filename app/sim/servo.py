@@ -6,12 +6,18 @@ periods (a cubic Hermite segment from `(q_k, v_ref(t_k))` to `(q_k + v_k dt, v_k
 
     tau = tau_ff + Kp (q_ref - q) + Kd (v_ref - qdot)
 
-where `tau_ff` is the floating-base inverse dynamics of the reference acceleration at the measured state
-(`M [a_b; a_ref] + b = [0; tau_ff]`, the base free: `a_b = -M_bb^-1 (M_bj a_ref + b_b)`), and the gains come
-from the inertia each joint's own torque meets with the base and every other joint free,
-`m_i = 1 / [S^-1]_ii`, `S = M_jj - M_jb M_bb^-1 M_bj` (rotor inertias included) at `q_d`:
-`Kp = m_i w^2`, `Kd = 2 zeta m_i w`.
+where `tau_ff` is the floating-base inverse dynamics of the reference acceleration (`M [a_b; a_ref] + b =
+[0; tau_ff]`, the base free: `a_b = -M_bb^-1 (M_bj a_ref + b_b)`), which is affine in `a_ref`:
 
+    tau_ff = S a_ref + c,   S = M_jj - M_jb M_bb^-1 M_bj,   c = b_j - M_jb M_bb^-1 b_b.
+
+`S` and `c` are taken once per control period at the measured state, so that Python stays out of the 1 kHz
+loop: MuJoCo's own actuators apply the PD part at every integrator stage (`force = u - Kp q - Kd qdot`), and the
+reference part `u = Kp q_ref + Kd v_ref + tau_ff` is held over each physics step at its midpoint
+(`JointServo.controls`).
+
+The gains come from the inertia each joint's own torque meets with the base and every other joint free,
+`m_i = 1 / [S^-1]_ii` (rotor inertias included) at `q_d`: `Kp = m_i w^2`, `Kd = 2 zeta m_i w`.
 On G1 at a nominal 30 Hz that puts the closed-loop modes between 7 and 48 Hz. The rotor inertia alone gives
 4-5 Hz on the shoulders; the diagonal of `S` itself (each joint with the others locked) over-estimates the
 light coupled modes and puts them at 121 Hz, where a 1 kHz servo's damping goes unstable.
@@ -22,11 +28,15 @@ from __future__ import annotations
 import numpy as np
 
 
+def schur_complement(M: np.ndarray) -> np.ndarray:
+    """`S = M_jj - M_jb M_bb^-1 M_bj`: the joint-space inertia with the base free (base-first dof order)."""
+    Mbb, Mbj, Mjj = M[:6, :6], M[:6, 6:], M[6:, 6:]
+    return Mjj - Mbj.T @ np.linalg.solve(Mbb, Mbj)
+
+
 def apparent_joint_inertia(M: np.ndarray) -> np.ndarray:
     """Per joint, the inertia its own torque meets with the base and the other joints free: `1 / [S^-1]_ii`."""
-    Mbb, Mbj, Mjj = M[:6, :6], M[:6, 6:], M[6:, 6:]
-    S = Mjj - Mbj.T @ np.linalg.solve(Mbb, Mbj)
-    return 1.0 / np.diag(np.linalg.inv(S))
+    return 1.0 / np.diag(np.linalg.inv(schur_complement(M)))
 
 
 class HermiteReference:
@@ -52,14 +62,33 @@ class HermiteReference:
 
     def at(self, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and acceleration at `tau` seconds into the period."""
+        q, v, a = self.sample(np.array([tau]))
+        return q[0], v[0], a[0]
+
+    def sample(self, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration (each len(taus) x n) at the times `taus` into the period."""
+        return self.sample_basis(hermite_basis(np.asarray(taus, dtype=float) / self.dt, self.dt))
+
+    def sample_basis(self, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`sample` with the basis given (`hermite_basis` of this period's `dt`; a caller that samples every period
+        at the same times computes it once): `B @ [q0; v0 dt; q1 - q0; v1 dt]`."""
         h = self.dt
-        s = min(max(tau / h, 0.0), 1.0)
-        dq = self.q1 - self.q0
-        m0, m1 = self.v0 * h, self.v1 * h
-        q = self.q0 + (s**3 - 2 * s**2 + s) * m0 + (3 * s**2 - 2 * s**3) * dq + (s**3 - s**2) * m1
-        v = ((3 * s**2 - 4 * s + 1) * m0 + (6 * s - 6 * s**2) * dq + (3 * s**2 - 2 * s) * m1) / h
-        a = ((6 * s - 4) * m0 + (6 - 12 * s) * dq + (6 * s - 2) * m1) / h**2
-        return q, v, a
+        qva = B @ np.vstack([self.q0, self.v0 * h, self.q1 - self.q0, self.v1 * h])
+        k = len(qva) // 3
+        return qva[:k], qva[k:2 * k], qva[2 * k:]
+
+
+def hermite_basis(s: np.ndarray, h: float) -> np.ndarray:
+    """Rows for position, then velocity, then acceleration (3 len(s) x 4) at `s` in [0, 1] (clamped) of a period
+    `h`: `q = q0 + (s^3 - 2 s^2 + s) m0 + (3 s^2 - 2 s^3) dq + (s^3 - s^2) m1`, `m0,1 = v0,1 h`, `dq = q1 - q0`,
+    and its derivatives in time."""
+    s = np.minimum(np.maximum(s, 0.0), 1.0)
+    s2, s3, one, zero = s * s, s * s * s, np.ones_like(s), np.zeros_like(s)
+    return np.concatenate([
+        np.column_stack([one, s3 - 2 * s2 + s, 3 * s2 - 2 * s3, s3 - s2]),
+        np.column_stack([zero, 3 * s2 - 4 * s + 1, 6 * s - 6 * s2, 3 * s2 - 2 * s]) / h,
+        np.column_stack([zero, 6 * s - 4, 6 - 12 * s, 6 * s - 2]) / h**2,
+    ])
 
 
 class JointServo:
@@ -71,11 +100,26 @@ class JointServo:
         self.kd = 2.0 * damping_ratio * joint_inertia * w
         self.feedforward = feedforward
 
+    def feedforward_map(self, M: np.ndarray, bias: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`(S, c)` with `tau_ff = S a_ref + c` at the state of `M`, `bias` (base-first dof order); zero without
+        feed-forward."""
+        n = M.shape[0] - 6
+        if not self.feedforward:
+            return np.zeros((n, n)), np.zeros(n)
+        Mbb, Mbj = M[:6, :6], M[:6, 6:]
+        X = np.linalg.solve(Mbb, np.column_stack([Mbj, bias[:6]]))  # M_bb^-1 [M_bj, b_b]
+        S = M[6:, 6:] - Mbj.T @ X[:, :n]
+        c = bias[6:] - Mbj.T @ X[:, n]
+        return S, c
+
+    def controls(self, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, S: np.ndarray,
+                 c: np.ndarray) -> np.ndarray:
+        """The reference part `u = Kp q_ref + Kd v_ref + S a_ref + c` of the torque (rows: samples in time); the
+        actuator adds `-Kp q - Kd qdot` from the state at each integrator stage."""
+        return self.kp * q_ref + self.kd * v_ref + a_ref @ S.T + c
+
     def torque(self, M: np.ndarray, bias: np.ndarray, q_j: np.ndarray, v_j: np.ndarray, q_ref: np.ndarray,
                v_ref: np.ndarray, a_ref: np.ndarray) -> np.ndarray:
-        """`M`, `bias` (nv x nv, nv) at the measured state in a base-first dof order."""
-        tau = self.kp * (q_ref - q_j) + self.kd * (v_ref - v_j)
-        if self.feedforward:
-            a_b = -np.linalg.solve(M[:6, :6], M[:6, 6:] @ a_ref + bias[:6])
-            tau += M[6:, :6] @ a_b + M[6:, 6:] @ a_ref + bias[6:]
-        return tau
+        """The servo law at one state: `M`, `bias` (nv x nv, nv) at the measured state in a base-first dof order."""
+        S, c = self.feedforward_map(M, bias)
+        return self.controls(q_ref, v_ref, a_ref, S, c) - self.kp * q_j - self.kd * v_j
