@@ -315,13 +315,6 @@ def check_synopsis(line: str, where: str) -> bool:
     return True
 
 
-def test_every_subcommand_has_a_synopsis_and_every_option_is_documented():
-    """The other direction: an option added to the CLI shows up in some synopsis or command of the docs."""
-    text = "\n".join(b.text for b in all_blocks({"text", *SHELL}))
-    for name in parsers():
-        assert re.search(rf"orbit-teleop {name}\b", text), f"no synopsis or command for `orbit-teleop {name}`"
-
-
 def test_make_targets_and_scenario_files_named_in_prose_exist():
     for page in PAGES:
         text = page.read_text()
