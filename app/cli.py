@@ -127,6 +127,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(report, indent=2))
         return 0
+    if args.sweep:
+        from app.sweep.bench import run_sweep_benchmark
+
+        report = run_sweep_benchmark()
+        if args.json:
+            print(json.dumps(report, indent=2))
+        return 0
     if args.loop:
         from app.bench_loop import run_loop_benchmark
         from app.config.fields import check_float
@@ -146,6 +153,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
     return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from app.sweep.command import cmd_sweep
+
+    return cmd_sweep(args)
+
+
+def _cmd_sweep_report(args: argparse.Namespace) -> int:
+    from app.sweep.command import cmd_sweep_report
+
+    return cmd_sweep_report(args)
 
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
@@ -375,6 +394,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="time the server loop's period instead (100 and 500 Hz, without and with a browser)")
     bench.add_argument("--dynamics", action="store_true",
                        help="time the dynamic simulation and the rendered camera instead (frames/s, x real time)")
+    bench.add_argument("--sweep", action="store_true",
+                       help="time a 20-variant sweep on Ray with 1 and 2 workers instead (speedup, Ray's overhead)")
     bench.add_argument("--seconds", type=float, default=10.0,
                        help="with --loop or --dynamics: simulated seconds per run")
     bench.add_argument("--no-browser", action="store_true", help="with --loop: skip the runs with a browser")
@@ -424,6 +445,22 @@ def build_parser() -> argparse.ArgumentParser:
                        help="safety distance every capsule pair keeps, m (default 0.03)")
     gaits.add_argument("--dry-run", action="store_true", help="print the table, write nothing")
     gaits.set_defaults(func=_cmd_gaits)
+
+    sweep = sub.add_parser("sweep", help="run every variant of a sweep file (a base scenario, [set], [vary], "
+                                         "[targets]) on Ray and write tables, plots and a report")
+    sweep.add_argument("sweep", metavar="SWEEP.toml", help="sweep file (see sweeps/)")
+    sweep.add_argument("--out", required=True, help="output directory (run again with the same one to resume)")
+    sweep.add_argument("--workers", type=int, default=None,
+                       help="CPUs of the local Ray instance (default: all); with --address, tasks in flight")
+    sweep.add_argument("--address", default=None, help="join a running Ray cluster: auto or HOST:PORT")
+    sweep.add_argument("--keep-trajectories", action="store_true", help="also write runs/<id>/trajectory.npz")
+    sweep.add_argument("--dry-run", action="store_true",
+                       help="validate every variant, print their number and the first ids; run nothing")
+    sweep.set_defaults(func=_cmd_sweep)
+
+    sweep_report = sub.add_parser("sweep-report", help="rebuild a sweep's results tables, plots and report.md")
+    sweep_report.add_argument("dir", metavar="DIR", help="the sweep's --out directory")
+    sweep_report.set_defaults(func=_cmd_sweep_report)
 
     sub.add_parser("capsules", help="fit capsules to a robot's meshes and propose collision pairs "
                    "(orbit-teleop capsules --help)")

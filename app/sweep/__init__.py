@@ -1,0 +1,1 @@
+"""Sweeps: every variant of a base scenario (a product of overrides and generated targets), run on Ray."""
