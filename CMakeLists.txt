@@ -45,13 +45,23 @@ include(cmake/daqp.cmake)
 function(orbit_add_module target dest)
   nanobind_add_module(${target} NB_STATIC ${ARGN})
   target_include_directories(${target} PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}")
-  target_compile_definitions(${target} PRIVATE COAL_DISABLE_HPP_FCL_WARNINGS PINOCCHIO_ENABLE_COMPATIBILITY_WITH_VERSION_2=0)
+  target_compile_definitions(${target} PRIVATE COAL_DISABLE_HPP_FCL_WARNINGS)
   target_link_libraries(${target} PRIVATE pinocchio::pinocchio coal::coal daqp_c)
   # The shared libraries stay in the venv's cmeel.prefix: point the loader there (the module is built for this venv).
   set_target_properties(${target} PROPERTIES INSTALL_RPATH "${ORBIT_CMEEL}/lib" BUILD_RPATH "${ORBIT_CMEEL}/lib")
   install(TARGETS ${target} LIBRARY DESTINATION "${dest}")
 endfunction()
 
-orbit_add_module(_core app/control
+orbit_add_module(_core app/control NOMINSIZE
   app/control/_core.cpp
+  app/control/controller.cpp
+  app/control/hierarchy.cpp
+)
+
+# The kinematic simulation's base solve and the runner's per-step bookkeeping (app/sim/kinematic.py,
+# app/runner/metrics.py): NOMINSIZE, or nanobind builds the Eigen/Pinocchio code with -Os.
+orbit_add_module(_sim_core app/sim NOMINSIZE
+  app/sim/_sim_core.cpp
+  app/sim/kinematic.cpp
+  app/runner/metrics.cpp
 )

@@ -1,0 +1,222 @@
+// StrictHierarchy: see hierarchy.hpp (and hierarchy.py, the reference, step for step).
+#include "app/control/hierarchy.hpp"
+
+#include <algorithm>
+#include <limits>
+
+namespace orbit {
+
+StrictHierarchy::StrictHierarchy(int nv, double eps1, double w_slack)
+    : n(nv - 6), nv(nv), eps1(eps1), w_slack(w_slack), N_(Matrix::Zero(nv, nv - 6)),
+      eye_(Matrix::Identity(nv - 6, nv - 6)) {
+  N_.bottomRows(n).setIdentity();
+}
+
+void StrictHierarchy::eliminate_base(const HardConstraints& c) {
+  const Eigen::Matrix<double, 6, 6> A_b = c.A->leftCols<6>();
+  N_.topRows<6>() = -A_b.partialPivLu().solve(c.A->rightCols(n));
+  NtN_.noalias() = N_.topRows<6>().transpose() * N_.topRows<6>();
+  NtN_ += eye_;
+}
+
+void StrictHierarchy::inequalities(const HardConstraints& c, RowMatrix& G, Vector& h) const {
+  const auto k = c.h->size();
+  G.resize(12 + k, n);
+  h.resize(12 + k);
+  G.topRows<6>() = N_.topRows<6>();
+  G.middleRows<6>(6) = -N_.topRows<6>();
+  if (k) G.bottomRows(k).noalias() = (*c.G) * N_;
+  h.head<6>() = c.ub->head<6>();
+  h.segment<6>(6) = -c.lb->head<6>();
+  h.tail(k) = *c.h;
+}
+
+void StrictHierarchy::reduce_task(const TaskRows& task, double eps, Matrix& P, Vector& q) const {
+  if (task.joint_selector) {  // J = [0 I]: J N = I
+    P = eye_ + eps * NtN_;
+    q = -*task.target;
+    return;
+  }
+  const Matrix JN = (*task.J) * N_;
+  P.noalias() = JN.transpose() * JN;
+  P += eps * NtN_;
+  q.noalias() = -JN.transpose() * (*task.target);
+}
+
+void StrictHierarchy::level2_cost(const TaskRows& task2, double eps2, const Vector& v_prev, double mu2, Matrix& P,
+                                  Vector& q) const {
+  reduce_task(task2, eps2, P, q);
+  if (mu2 > 0.0) {
+    P += mu2 * eye_;
+    q -= mu2 * v_prev.tail(n);
+  }
+}
+
+bool StrictHierarchy::box(const Vector& lb, const Vector& ub, const Vector& la, const Vector& ua, Vector& lo,
+                          Vector& hi) {
+  bool missed = false;
+  lo.resize(lb.size());
+  hi.resize(lb.size());
+  for (Eigen::Index i = 0; i < lb.size(); ++i) {
+    lo[i] = std::max(lb[i], std::min(la[i], ub[i]));
+    hi[i] = std::min(ub[i], std::max(ua[i], lb[i]));
+    missed = missed || std::max(lb[i], la[i]) > std::min(ub[i], ua[i]);
+  }
+  return missed;
+}
+
+bool StrictHierarchy::qp_solve(const Matrix& P, const Vector& q, const RowMatrix* A, const Vector* b,
+                               const RowMatrix& G, const Vector& h, const Vector& lb, const Vector& ub, Vector& x) {
+  const auto m_eq = A ? A->rows() : 0;
+  qp_.P = P;
+  qp_.q = q;
+  qp_.A.resize(m_eq, q.size());
+  qp_.b.resize(m_eq);
+  if (A) {
+    qp_.A = *A;
+    qp_.b = *b;
+  }
+  qp_.G = G;
+  qp_.h = h;
+  qp_.lb = lb;
+  qp_.ub = ub;
+  return solver_.solve(qp_, x);
+}
+
+bool StrictHierarchy::exact(const TaskRows& task1, const TaskRows& task2, double eps2, const HardConstraints& c,
+                            const Vector& v_prev, double mu2, HierarchyResult& out) {
+  const auto m_eq = task1.target->size();
+  qp_.resize(n, m_eq, 12 + c.h->size());
+  if (box(c.lb->tail(n), c.ub->tail(n), c.lb_acc->tail(n), c.ub_acc->tail(n), qp_.lb, qp_.ub)) return false;
+  inequalities(c, qp_.G, qp_.h);
+  qp_.A.noalias() = (*task1.J) * N_;
+  qp_.b = *task1.target;
+  level2_cost(task2, eps2, v_prev, mu2, qp_.P, qp_.q);
+  Vector x;
+  if (!solver_.solve(qp_, x)) return false;
+  v_of(x, out.v);
+  out.relaxed.clear();
+  out.level2_ok = true;
+  out.failed = false;
+  out.lb = qp_.lb;
+  out.ub = qp_.ub;
+  out.h = *c.h;
+  return true;
+}
+
+bool StrictHierarchy::solve_slack(const Matrix& P1, const Vector& q1, const HardConstraints& c, const Vector& lb,
+                                  const Vector& ub, bool soften_acc, Vector& x, Vector& la, Vector& ua,
+                                  Vector& d_used) {
+  const Eigen::Index k = c.h->size(), m_acc = soften_acc ? n : 0, m = m_acc + k;
+  const Vector red_la = c.lb_acc->tail(n), red_ua = c.ub_acc->tail(n);
+  Matrix P = Matrix::Zero(n + m, n + m);
+  P.topLeftCorner(n, n) = P1;
+  P.bottomRightCorner(m, m).diagonal().setConstant(w_slack);
+  if (soften_acc) P.bottomRightCorner(k, k) *= 1e-6;  // damper slacks nearly free up to their caps
+  Vector q = Vector::Zero(n + m);
+  q.head(n) = q1;
+  const Eigen::Index rows = 12 + 2 * m_acc + k;
+  RowMatrix G = RowMatrix::Zero(rows, n + m);
+  Vector h(rows);
+  G.topLeftCorner(12, n) = G_.topRows(12);
+  h.head(12) = h_.head(12);
+  if (soften_acc) {
+    G.block(12, 0, n, n).setIdentity();
+    G.block(12, n, n, n) = -Matrix::Identity(n, n);
+    G.block(12 + n, 0, n, n) = -Matrix::Identity(n, n);
+    G.block(12 + n, n, n, n) = -Matrix::Identity(n, n);
+    h.segment(12, n) = red_ua;
+    h.segment(12 + n, n) = -red_la;
+  }
+  G.block(12 + 2 * m_acc, 0, k, n) = G_.bottomRows(k);
+  G.block(12 + 2 * m_acc, n + m_acc, k, k) = -Matrix::Identity(k, k);
+  h.tail(k) = *c.h;
+  Vector lo(n + m), hi(n + m);
+  lo << lb, Vector::Zero(m);
+  hi.head(n) = ub;
+  hi.segment(n, m_acc).setConstant(std::numeric_limits<double>::infinity());
+  hi.tail(k) = (*c.h_max - *c.h).cwiseMax(0.0);
+  Vector sol;
+  if (!qp_solve(P, q, nullptr, nullptr, G, h, lo, hi, sol)) return false;
+  const Vector s = sol.tail(m).cwiseMax(0.0);
+  x = sol.head(n);
+  la = red_la;
+  ua = red_ua;
+  if (soften_acc) {
+    la -= s.head(n);
+    ua += s.head(n);
+  }
+  d_used = *c.h + s.tail(k);
+  return true;
+}
+
+void StrictHierarchy::solve(const TaskRows& task1, const TaskRows* task2, double eps2, const HardConstraints& c,
+                            const Vector& v_prev, double mu, double mu2, HierarchyResult& out) {
+  eliminate_base(c);
+  if (task2 != nullptr && task1.exact_first && exact_first && exact(task1, *task2, eps2, c, v_prev, mu2, out))
+    return;
+  const Eigen::Index k = c.h->size();
+  inequalities(c, G_, h_);
+  const Vector red_lb = c.lb->tail(n), red_ub = c.ub->tail(n);
+  out.relaxed.clear();
+  out.level2_ok = true;
+  out.failed = false;
+
+  Vector lb, ub;
+  if (box(red_lb, red_ub, c.lb_acc->tail(n), c.ub_acc->tail(n), lb, ub)) out.relaxed.push_back(ACCELERATION_LIMITS);
+  Vector d_used = *c.h;
+  bool d_relaxed = false;
+  Matrix P1;
+  Vector q1;
+  reduce_task(task1, eps1, P1, q1);
+  if (mu > 0.0) {
+    P1 += mu * eye_;
+    q1 -= mu * v_prev.tail(n);
+  }
+  Vector x1, la, ua;
+  bool ok = qp_solve(P1, q1, nullptr, nullptr, G_, h_, lb, ub, x1);
+  if (!ok && k) {
+    out.relaxed.push_back(SELF_COLLISION_RATE);
+    ok = solve_slack(P1, q1, c, lb, ub, false, x1, la, ua, d_used);
+    d_relaxed = ok;
+  }
+  if (!ok) {
+    if (std::find(out.relaxed.begin(), out.relaxed.end(), ACCELERATION_LIMITS) == out.relaxed.end())
+      out.relaxed.push_back(ACCELERATION_LIMITS);
+    ok = solve_slack(P1, q1, c, red_lb, red_ub, true, x1, la, ua, d_used);
+    if (ok) {
+      d_relaxed = true;
+      lb = red_lb.cwiseMax(la);
+      ub = red_ub.cwiseMin(ua);
+    }
+  }
+  if (!ok) {
+    out.level2_ok = false;
+    out.failed = true;
+    return;
+  }
+  v_of(x1, out.v);
+  out.lb = lb;
+  out.ub = ub;
+  out.h = d_used;
+  if (task2 == nullptr) return;
+  const Matrix* optimality = task1.optimality ? task1.optimality : task1.J;
+  RowMatrix ON;
+  if (optimality)
+    ON.noalias() = (*optimality) * N_;
+  else
+    ON = Matrix::Identity(n, n);  // a joint selector: O N = I
+  Matrix P2;
+  Vector q2;
+  level2_cost(*task2, eps2, v_prev, mu2, P2, q2);
+  Vector h2 = h_;
+  if (d_relaxed) h2.tail(k) = d_used;
+  const Vector b2 = ON * x1;
+  Vector x2;
+  if (qp_solve(P2, q2, &ON, &b2, G_, h2, lb.cwiseMin(x1), ub.cwiseMax(x1), x2))
+    v_of(x2, out.v);
+  else
+    out.level2_ok = false;
+}
+
+}  // namespace orbit
