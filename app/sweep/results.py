@@ -87,6 +87,7 @@ def make_record(variant: Variant, version: str, outcome: dict[str, Any]) -> dict
         "vary": variant.vary,
         "target_rpy_deg": target_rpy_deg(variant),
         "summary": outcome.get("summary"),
+        "worker": outcome.get("worker"),
     }
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import os
 import socket
+import time
 import traceback
 from dataclasses import dataclass, field
 
@@ -47,18 +48,28 @@ def run_variant(robots: WorkerRobots, scenario: Scenario, keep_trajectory: bool)
     """Status `ok` with the summary, or `failed` with the error: a variant that raises does not stop the sweep."""
     from app.runner.run import ScenarioRunner
 
-    where = {"pid": os.getpid(), "host": socket.gethostname()}
+    where = {"worker": worker_info(robots)}
+    t0 = time.perf_counter()
     try:
         robot = robots.get(scenario.robot)
         result = ScenarioRunner(scenario, robot).run()
     except ConfigError as e:
-        return {"status": "failed", "error": str(e), **where, "robot_loads": robots.loads}
+        return {"status": "failed", "error": str(e), **where}
     except Exception as e:  # a variant's crash is recorded, the sweep goes on
         tb = traceback.format_exc(limit=-3)
-        return {"status": "failed", "error": f"{type(e).__name__}: {e}\n{tb}", **where, "robot_loads": robots.loads}
+        return {"status": "failed", "error": f"{type(e).__name__}: {e}\n{tb}", **where}
     return {"status": "ok", "summary": result.summary,
-            "trajectory": trajectory_bytes(result) if keep_trajectory else None, **where,
-            "robot_loads": robots.loads}
+            "trajectory": trajectory_bytes(result) if keep_trajectory else None, "worker": worker_info(robots),
+            "run_s": time.perf_counter() - t0}
+
+
+def worker_info(robots: WorkerRobots) -> dict:
+    """Where a variant ran: its node, process and session (a node's processes share one), and how many robot
+    models that process has loaded so far."""
+    import ray
+
+    return {"node_id": ray.get_runtime_context().get_node_id(), "host": socket.gethostname(), "pid": os.getpid(),
+            "session": os.getsid(0), "robot_loads": robots.loads}
 
 
 def node_version() -> dict:
