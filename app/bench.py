@@ -9,6 +9,7 @@ benchmark runs on this machine).
 
 from __future__ import annotations
 
+import os
 import platform
 import sys
 import time
@@ -49,14 +50,38 @@ def _measure(path: Path, steps: int, overrides: list[str]) -> dict:
     return out
 
 
-def _abba(runs: list[tuple[Path, list[str]]], steps: int, rounds: int) -> list[np.ndarray]:
-    """Step times (s) of two scenario runs repeated `rounds` times each in the order A B B A A B ..., pooled."""
-    pooled: list[list[np.ndarray]] = [[], []]
+def _rounds(runs: dict[str, tuple[Path, list[str]]], steps: int, rounds: int) -> dict[str, dict[str, np.ndarray]]:
+    """The per-step arrays of scenario runs repeated `rounds` times each, pooled by run. Each round starts one run
+    further along the list and every second one goes backwards (A B C, C B A shifted, ...): no run keeps a place."""
+    names = list(runs)
+    pooled: dict[str, list[dict]] = {name: [] for name in names}
     for r in range(rounds):
-        for i in (0, 1) if r % 2 == 0 else (1, 0):
-            path, overrides = runs[i]
-            pooled[i].append(_step_times(path, steps, overrides)[0]["step_time_s"])
-    return [np.concatenate(p) for p in pooled]
+        order = names[r % len(names):] + names[: r % len(names)]
+        for name in order if r % 2 == 0 else order[::-1]:
+            path, overrides = runs[name]
+            pooled[name].append(_step_times(path, steps, overrides)[0])
+    return {name: {key: np.concatenate([a[key] for a in arrays]) for key in arrays[0] if key.startswith("step_time")}
+            for name, arrays in pooled.items()}
+
+
+def _part_median(arrays: dict[str, np.ndarray], part: str) -> float | None:
+    key = f"step_time_{part}_s"
+    return float(np.median(arrays[key]) * 1e3) if key in arrays else None
+
+
+def machine() -> dict:
+    """Python, the CPU's model name and its logical cores (from /proc/cpuinfo: `platform.processor()` is often
+    empty on Linux)."""
+    cpu, cores = platform.processor() or platform.machine(), os.cpu_count() or 0
+    try:
+        text = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        text = ""
+    names = [line.split(":", 1)[1].strip() for line in text.splitlines() if line.lower().startswith("model name")]
+    if names:
+        cpu, cores = names[0], len(names)
+    return {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+            "cpu": cpu, "cores": cores}
 
 
 def _lean_loop(runs: list[tuple[Path, list[str]]], steps: int, block: int = 100) -> list[np.ndarray]:
@@ -101,48 +126,62 @@ def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | No
     vs = SCENARIOS / "g1_vs_pan25_tilt10.toml"
     on_robot = f'robot="{robot}"'
     per_backend: dict[str, dict] = {}
-    for name in backends:
+    for name in backends:  # the Python core, which runs every back-end: a comparison of back-ends alone
+        on_backend = [on_robot, f'solver="{name}"', 'core="python"']
         log(f"bench: {name}: orientation ...")
-        o = _measure(orientation, steps, [on_robot, f'solver="{name}"'])
+        o = _measure(orientation, steps, on_backend)
         log(f"bench: {name}: visual servoing ...")
-        v = _measure(vs, steps, [on_robot, f'solver="{name}"'])
+        v = _measure(vs, steps, on_backend)
         per_backend[name] = {"orientation": o, "visual_servoing": v}
         log(f"bench: {name}: orientation {o['step_ms_median']:.3f} ms, VS {v['step_ms_median']:.3f} ms (median)")
     log("bench: PlaCo baseline, orientation ...")
     placo = _measure(orientation, steps, [on_robot, 'controller="placo"'])
     log(f"bench: placo {placo['step_ms_median']:.3f} ms (median)")
 
-    clean = {n: r for n, r in per_backend.items()
-             if r["visual_servoing"]["qp_failures"] == 0 and r["orientation"]["qp_failures"] == 0}
-    fastest = min(clean or per_backend, key=lambda n: per_backend[n]["visual_servoing"]["step_ms_median"])
-    best = per_backend[fastest]
-    log(f"bench: {fastest} against PlaCo, orientation, {rounds} runs each in ABBA order ...")
-    ours, theirs = (np.median(t) * 1e3 for t in _abba(
-        [(orientation, [on_robot, f'solver="{fastest}"']), (orientation, [on_robot, 'controller="placo"'])], steps,
-        rounds))
-    log(f"bench: ABBA: {fastest} {ours:.3f} ms, PlaCo {theirs:.3f} ms (median)")
+    # Every step median of the report from the same rotating ABBA rounds: compiled and Python cores, orientation
+    # and VS, and PlaCo, so that a machine slowing down for a while slows them all alike.
+    compiled = [on_robot, 'solver="daqp"', 'core="compiled"']
+    python = [on_robot, 'solver="daqp"', 'core="python"']
+    runs = {"orientation": (orientation, compiled), "vs": (vs, compiled),
+            "python_orientation": (orientation, python), "python_vs": (vs, python),
+            "placo_orientation": (orientation, [on_robot, 'controller="placo"'])}
+    log(f"bench: {', '.join(runs)}: {rounds} rotating ABBA rounds ...")
+    pooled = _rounds(runs, steps, rounds)
+    med = {k: float(np.median(a["step_time_s"]) * 1e3) for k, a in pooled.items()}
+    p99 = {k: float(np.percentile(a["step_time_s"], 99) * 1e3) for k, a in pooled.items()}
+    log("bench: ABBA: " + ", ".join(f"{k} {m:.3f} ms" for k, m in med.items()) + " (median)")
     lean_ours, lean_theirs = (float(np.median(t) * 1e3) for t in _lean_loop(
-        [(orientation, [on_robot, f'solver="{fastest}"']), (orientation, [on_robot, 'controller="placo"'])], steps))
-    log(f"bench: lean loop: {fastest} {lean_ours:.3f} ms, PlaCo {lean_theirs:.3f} ms (median)")
+        [(orientation, compiled), (orientation, [on_robot, 'controller="placo"'])], steps))
+    log(f"bench: lean loop: compiled {lean_ours:.3f} ms, PlaCo {lean_theirs:.3f} ms (median)")
+    modes = {"orientation": "orientation", "visual_servoing": "vs"}
+    split = {mode: {p: _part_median(pooled[run], p) for p in PARTS} for mode, run in modes.items()}
     report = {
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
+        "machine": machine(),
         "robot": robot,
         "steps_per_measurement": steps,
-        "backend": fastest,
-        "vs_step_ms_median": best["visual_servoing"]["step_ms_median"],
-        "vs_step_ms_p99": best["visual_servoing"]["step_ms_p99"],
-        "orientation_step_ms_median": float(ours),
-        "orientation_step_ms_p99": best["orientation"]["step_ms_p99"],
-        "placo_orientation_step_ms_median": float(theirs),
-        "placo_orientation_step_ms_p99": placo["step_ms_p99"],
-        "orientation_ratio_vs_placo": float(ours / theirs),
-        "orientation_ratio_vs_placo_single_runs": best["orientation"]["step_ms_median"] / placo["step_ms_median"],
+        "core": "compiled",
+        "backend": "daqp",
+        "vs_step_ms_median": med["vs"],
+        "vs_step_ms_p99": p99["vs"],
+        "orientation_step_ms_median": med["orientation"],
+        "orientation_step_ms_p99": p99["orientation"],
+        "python_orientation_step_ms_median": med["python_orientation"],
+        "python_orientation_step_ms_p99": p99["python_orientation"],
+        "python_vs_step_ms_median": med["python_vs"],
+        "python_vs_step_ms_p99": p99["python_vs"],
+        "placo_orientation_step_ms_median": med["placo_orientation"],
+        "placo_orientation_step_ms_p99": p99["placo_orientation"],
+        "orientation_ratio_vs_placo": med["orientation"] / med["placo_orientation"],
+        "vs_step_over_placo_orientation_step": med["vs"] / med["placo_orientation"],
+        "compiled_speedup_orientation": med["python_orientation"] / med["orientation"],
+        "compiled_speedup_vs": med["python_vs"] / med["vs"],
         "ratio_rounds": rounds,
         "lean_loop": {"orientation_step_ms_median": lean_ours, "placo_orientation_step_ms_median": lean_theirs,
                       "orientation_ratio_vs_placo": lean_ours / lean_theirs},
-        "split_ms_median": {
-            mode: {p: best[mode].get(f"{p}_ms_median") for p in PARTS} for mode in ("orientation", "visual_servoing")
-        },
+        "split_ms_median": split,
+        "solver_share": {mode: split[mode]["qp"] / med[run] for mode, run in modes.items()},
+        "python_split_ms_median": {mode: {p: _part_median(pooled[f"python_{run}"], p) for p in PARTS}
+                                   for mode, run in modes.items()},
         "backends": per_backend,
         "placo": placo,
     }
@@ -151,19 +190,24 @@ def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | No
 
 
 def _print_table(r: dict) -> None:
-    lines = [f"Control step on {r['robot']}, {r['steps_per_measurement']} closed-loop steps each (ms):",
+    lines = [f"Control step on {r['robot']} ({r['machine']['cpu']}, {r['machine']['cores']} cores),"
+             f" {r['steps_per_measurement']} closed-loop steps each (ms).",
+             "Python core, per QP back-end:",
              f"{'back-end':<18}{'orient. median':>15}{'p99':>8}{'VS median':>11}{'p99':>8}{'VS qp':>8}"]
     for name, b in r["backends"].items():
         o, v = b["orientation"], b["visual_servoing"]
         lines.append(f"{name:<18}{o['step_ms_median']:>15.3f}{o['step_ms_p99']:>8.3f}{v['step_ms_median']:>11.3f}"
                      f"{v['step_ms_p99']:>8.3f}{v.get('qp_ms_median', float('nan')):>8.3f}")
-    lines.append(f"{'placo baseline':<18}{r['placo_orientation_step_ms_median']:>15.3f}"
-                 f"{r['placo_orientation_step_ms_p99']:>8.3f}")
-    lines.append(f"fastest back-end: {r['backend']}; over {r['ratio_rounds']} ABBA runs each: orientation"
-                 f" {r['orientation_step_ms_median']:.3f} ms, PlaCo {r['placo_orientation_step_ms_median']:.3f} ms,"
-                 f" orientation / PlaCo = {r['orientation_ratio_vs_placo']:.2f}"
-                 f" (single runs above: {r['orientation_ratio_vs_placo_single_runs']:.2f}; in a loop that does"
-                 f" nothing else: {r['lean_loop']['orientation_ratio_vs_placo']:.2f})")
+    lines.append(f"{'placo baseline':<18}{r['placo']['step_ms_median']:>15.3f}{r['placo']['step_ms_p99']:>8.3f}")
+    lines.append(f"Over {r['ratio_rounds']} rotating ABBA rounds ({r['backend']}): compiled orientation"
+                 f" {r['orientation_step_ms_median']:.3f}, VS {r['vs_step_ms_median']:.3f}; Python orientation"
+                 f" {r['python_orientation_step_ms_median']:.3f}, VS {r['python_vs_step_ms_median']:.3f};"
+                 f" PlaCo {r['placo_orientation_step_ms_median']:.3f}")
+    lines.append(f"  orientation / PlaCo = {r['orientation_ratio_vs_placo']:.2f} (in a loop that does nothing else:"
+                 f" {r['lean_loop']['orientation_ratio_vs_placo']:.2f}), VS / PlaCo orientation ="
+                 f" {r['vs_step_over_placo_orientation_step']:.2f}; compiled speed-up: orientation"
+                 f" {r['compiled_speedup_orientation']:.1f}x, VS {r['compiled_speedup_vs']:.1f}x")
     for mode, split in r["split_ms_median"].items():
-        lines.append(f"  {mode}: " + ", ".join(f"{p} {t:.3f}" for p, t in split.items() if t is not None))
+        lines.append(f"  compiled {mode}: " + ", ".join(f"{p} {t:.3f}" for p, t in split.items() if t is not None)
+                     + f" (solver share {r['solver_share'][mode]:.0%})")
     print("\n".join(lines), file=sys.stderr)

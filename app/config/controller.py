@@ -8,6 +8,7 @@ from app.config.errors import ConfigError
 
 MODES = ("base_orientation", "visual_servoing", "reorient")
 CONTROLLERS = ("hierarchy", "placo")
+CORES = ("compiled", "python")  # the hierarchy's step: app.control._core (C++), or the Python reference
 
 
 @dataclass(frozen=True)
@@ -27,6 +28,7 @@ class ControllerSettings:
     xi: float = 0.5
     brake_fraction: float = 0.25  # share of a pair's joint-acceleration capability its damper may claim
     solver: str = "daqp"
+    core: str = "compiled"  # CORES; applies to the "hierarchy" controller
 
 
 def is_orientation(mode: str) -> bool:

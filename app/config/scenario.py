@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from app.config.controller import CONTROLLERS, MODES, ControllerSettings, is_orientation
+from app.config.controller import CONTROLLERS, CORES, MODES, ControllerSettings, is_orientation
 from app.config.errors import ConfigError
 from app.config.fields import Table, check_float, check_vector, read_toml
 
@@ -89,6 +89,11 @@ class Scenario:
     @property
     def dt(self) -> float:
         return self.settings.dt
+
+    @property
+    def core(self) -> str:
+        """The hierarchy's step: "compiled" (app.control._core) or "python" (the reference)."""
+        return self.settings.core
 
     @property
     def steps(self) -> int:
@@ -167,6 +172,7 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
         xi=t.float("xi", defaults.xi, positive=True, maximum=1.0),
         brake_fraction=t.float("brake_fraction", defaults.brake_fraction, positive=True, maximum=1.0),
         solver=t.str("solver", defaults.solver),  # checked against the installed back-ends when the controller is built
+        core=t.str("core", defaults.core, choices=CORES),  # the hierarchy's step: compiled (C++) or the Python reference
     )
     if settings.d_activation <= settings.d_s:
         raise t.error("d_activation", f"must be larger than d_s = {settings.d_s}")

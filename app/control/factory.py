@@ -8,11 +8,17 @@ from app.model.robot_model import RobotModel
 
 
 def make_controller(name: str, robot: RobotModel, capsules: CapsuleSet, settings: ControllerSettings, mode: str):
+    """`hierarchy` steps through the core `settings.core` names: the compiled one, or the Python reference."""
     if name == "hierarchy":
         from app.control.reorient import ReorientingController
         from app.gaits.library import load_library
 
-        return ReorientingController(robot, capsules, settings, mode, gaits=load_library(robot))
+        gaits = load_library(robot)
+        if settings.core == "python":
+            return ReorientingController(robot, capsules, settings, mode, gaits=gaits)
+        from app.control.compiled import CompiledReorientingController
+
+        return CompiledReorientingController(robot, capsules, settings, mode, gaits=gaits)
     if name == "placo":
         from app.control.placo_baseline import PlacoBaselineController
 

@@ -55,6 +55,7 @@ def session_metadata(kind: str, robot_config, scenario_data: dict, settings, **e
         "robot_files": robot_files(Path(robot_config.directory)),
         "scenario_data": scenario_data,
         "settings": {k: v for k, v in dataclasses.asdict(settings).items()},
+        "core": getattr(settings, "core", "python"),  # the hierarchy's step: replay --verify re-runs with it
         "versions": versions(),
         "python": platform.python_version(),
         "machine": platform.machine(),

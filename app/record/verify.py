@@ -72,10 +72,20 @@ def changed_robot_files(rec: Recording) -> list[str]:
     return sorted(name for name in set(recorded) | set(now) if recorded.get(name) != now.get(name))
 
 
+def recorded_core(metadata: dict) -> str:
+    """The core a recording ran with; "python" for one that names none (recorded before the compiled core)."""
+    return metadata.get("core") or metadata.get("settings", {}).get("core") or "python"
+
+
+def _scenario(metadata: dict, data: dict):
+    """The recorded scenario data, run with the recorded core."""
+    return parse_scenario({**data, "core": recorded_core(metadata)}, source="recording")
+
+
 def _replay_scenario(rec: Recording) -> list[StepRecord]:
     from app.runner.run import ScenarioRunner
 
-    scenario = parse_scenario(rec.metadata["scenario_data"], source="recording")
+    scenario = _scenario(rec.metadata, rec.metadata["scenario_data"])
     out: list[StepRecord] = []
     ScenarioRunner(scenario).run(observer=out.append)
     return out
@@ -85,7 +95,7 @@ def _replay_session(rec: Recording) -> list[StepRecord]:
     from app.server.session import TeleopSession
 
     meta = rec.metadata
-    session = TeleopSession(parse_scenario(meta["scenario_data"], source="recording"),
+    session = TeleopSession(_scenario(meta, meta["scenario_data"]),
                             use_scenario_target=bool(meta.get("use_scenario_target")))
     out: list[StepRecord] = []
     total = len(rec.steps)
@@ -107,7 +117,7 @@ def _replay_session(rec: Recording) -> list[StepRecord]:
             if not step_to(c["step"]) or (collect and len(out) >= total):
                 return False
             if c["name"] == "LoadScenario" and "scenario_data" in c["fields"]:
-                session.load(parse_scenario(c["fields"]["scenario_data"], source="recording"))
+                session.load(_scenario(meta, c["fields"]["scenario_data"]))
             else:
                 session.apply(command_from_record(c), c["sender"])
         return True
