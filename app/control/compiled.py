@@ -17,6 +17,8 @@ import numpy as np
 from app.config.controller import MODES, ControllerSettings
 from app.config.errors import ConfigError
 from app.control.controller import HierarchicalController
+from app.control.qp import make_backend
+from app.control.reorient import ReorientingController
 from app.control.types import StepResult
 from app.model.camera import FeatureMeasurement
 from app.model.capsules import CapsuleSet
@@ -44,6 +46,7 @@ def check_core_solver(solver: str) -> None:
 class CompiledController(HierarchicalController):
     def __init__(self, robot: RobotModel, capsules: CapsuleSet, settings: ControllerSettings,
                  mode: str = "base_orientation"):
+        make_backend(settings.solver)  # an unknown back-end is named as the Python core names it
         check_core_solver(settings.solver)
         core = load_core()
         self._STATUS, self._RELAXATIONS = core.STATUS, core.RELAXATIONS
@@ -166,3 +169,8 @@ class CompiledController(HierarchicalController):
             level2_failed=bool(level2_failed),
             timing={"kinematics": t_kin, "collision": t_coll, "tasks": t_tasks, "qp": t_qp},
         )
+
+
+class CompiledReorientingController(ReorientingController, CompiledController):
+    """The reorientation's strokes (Python, `reorient.py`) over the compiled step: its `super().step` is
+    `CompiledController.step`."""
