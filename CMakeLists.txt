@@ -57,3 +57,11 @@ orbit_add_module(_core app/control NOMINSIZE
   app/control/controller.cpp
   app/control/hierarchy.cpp
 )
+
+# The kinematic simulation's base solve and the runner's per-step bookkeeping (app/sim/kinematic.py,
+# app/runner/metrics.py): NOMINSIZE, or nanobind builds the Eigen/Pinocchio code with -Os.
+orbit_add_module(_sim_core app/sim NOMINSIZE
+  app/sim/_sim_core.cpp
+  app/sim/kinematic.cpp
+  app/runner/metrics.cpp
+)

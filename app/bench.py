@@ -22,6 +22,7 @@ from app.config.robot import load_robot_config
 from app.config.scenario import load_scenario
 from app.control.qp import benchmark_backends
 from app.runner.run import ScenarioRunner
+from app.runner.speed import headless_real_time_factor
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 PARTS = ("kinematics", "collision", "tasks", "qp")
@@ -185,6 +186,7 @@ def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | No
         "backends": per_backend,
         "placo": placo,
     }
+    report["headless_real_time_factor"] = headless_real_time_factor(robot)  # 20 s g1_yaw_90 via the runner
     _print_table(report)
     return report
 

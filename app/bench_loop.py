@@ -1,13 +1,17 @@
 """`orbit-teleop bench --loop`: the server loop's period under the whole app, on this machine, in one run.
 
-For each rate (100 Hz and 500 Hz) the full app runs (loop process + viser publisher), the robot turns toward a
-45 deg yaw target, and the loop reports its own period statistics over the measurement window: first with no
-browser, then with one headless Debian Chromium rendering the page. The aim is p99 within 1.5 dt at 100 Hz.
+For each rate (`--rates`, Hz: 100, 500 and 1000 by default) the full app runs (loop process + viser publisher),
+the robot turns toward a 45 deg yaw target, and the loop reports its own statistics over the measurement window:
+its period, its overruns, its real-time factor, and the whole session step (advance, recording, publishing), first
+with no browser, then with one headless Debian Chromium rendering the page. The per-step parameters are rescaled
+with `dt` (app/config/per_step.py). The aim at every rate, on 2 cores with the page watching: `p99_over_dt <= 1.5`,
+overruns below 0.1 % of the steps, a real-time factor >= 0.995.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 import time
 
@@ -15,6 +19,28 @@ import numpy as np
 
 from app.server import commands as cmd
 from app.server.loop import LoopSpec
+
+RATES_HZ = (100.0, 500.0, 1000.0)
+TARGET = {"p99_over_dt": 1.5, "overrun_fraction": 1e-3, "real_time_factor": 0.995}
+
+
+def cpu_name() -> str:
+    """The CPU's model name from /proc/cpuinfo (`platform.processor()` is empty on Linux)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.machine()
+
+
+def meets_target(run: dict) -> bool:
+    return (run["p99_over_dt"] <= TARGET["p99_over_dt"] and run["overrun_fraction"] < TARGET["overrun_fraction"]
+            and run["real_time_factor"] >= TARGET["real_time_factor"])
 
 
 def _measure(rate_hz: float, browser: bool, seconds: float, robot: str, log) -> dict:
@@ -45,11 +71,15 @@ def _measure(rate_hz: float, browser: bool, seconds: float, robot: str, log) -> 
         out = {"rate_hz": rate_hz, "browser": browser, "dt_ms": 1e3 * dt,
                "period_ms_median": t.period_ms_median, "period_ms_p99": t.period_ms_p99,
                "p99_over_dt": t.period_ms_p99 / (1e3 * dt), "overruns": t.overruns,
-               "steps": s.steps, "real_time_factor": t.real_time_factor, "step_ms_last": s.step_ms,
-               "loop_priority": t.priority}
+               "overrun_fraction": t.overruns / window, "window_steps": window,
+               "steps": s.steps, "real_time_factor": t.real_time_factor,
+               "session_step_ms_median": t.step_ms_median, "session_step_ms_p99": t.step_ms_p99,
+               "controller_step_ms_last": s.step_ms, "loop_priority": t.priority}
+        out["meets_target"] = meets_target(out)
         log(f"bench loop: {rate_hz:.0f} Hz, {'one browser' if browser else 'no browser'}: period median "
-            f"{t.period_ms_median:.2f} ms, p99 {t.period_ms_p99:.2f} ms ({out['p99_over_dt']:.2f} dt), "
-            f"{t.overruns} overruns")
+            f"{t.period_ms_median:.3f} ms, p99 {t.period_ms_p99:.3f} ms ({out['p99_over_dt']:.2f} dt), "
+            f"{t.overruns} overruns ({100 * out['overrun_fraction']:.2f} %), real time x{t.real_time_factor:.3f}, "
+            f"session step median {t.step_ms_median:.3f} ms p99 {t.step_ms_p99:.3f} ms, {t.priority}")
         return out
     finally:
         if chromium is not None:
@@ -91,7 +121,7 @@ def recording_cost(steps: int = 1500, robot: str = "g1") -> dict:
             "record_over_step": float(np.mean(record_s) / np.median(step_s))}
 
 
-def run_loop_benchmark(seconds: float = 10.0, robot: str = "g1", rates=(100.0, 500.0), browser: bool = True,
+def run_loop_benchmark(seconds: float = 10.0, robot: str = "g1", rates=RATES_HZ, browser: bool = True,
                        log=None) -> dict:
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     runs = []
@@ -102,4 +132,5 @@ def run_loop_benchmark(seconds: float = 10.0, robot: str = "g1", rates=(100.0, 5
     rec = recording_cost(robot=robot)
     log(f"bench loop: recording costs {rec['record_ms_mean']:.3f} ms per step, {100 * rec['record_over_step']:.1f} % "
         f"of the step ({rec['step_ms_median']:.3f} ms)")
-    return {"loop": runs, "seconds_per_run": seconds, "recording": rec}
+    return {"machine": {"cpu": cpu_name(), "cores": os.cpu_count()}, "loop": runs, "seconds_per_run": seconds,
+            "recording": rec}

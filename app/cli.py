@@ -141,7 +141,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         load_robot_config(args.robot)
         seconds = check_float("--seconds", args.seconds, minimum=2.0, maximum=600.0)
-        report = run_loop_benchmark(seconds=seconds, robot=args.robot, browser=not args.no_browser)
+        rates = [check_float("--rates", r, minimum=1.0, maximum=2000.0) for r in args.rates]
+        report = run_loop_benchmark(seconds=seconds, robot=args.robot, rates=rates, browser=not args.no_browser)
         if args.json:
             print(json.dumps(report, indent=2))
         return 0
@@ -391,7 +392,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="runs of each controller, in ABBA order, for orientation_ratio_vs_placo")
     bench.add_argument("--backends", nargs="*", default=None, help="QP back-ends to time (default: all installed)")
     bench.add_argument("--loop", action="store_true",
-                       help="time the server loop's period instead (100 and 500 Hz, without and with a browser)")
+                       help="time the server loop's period and session step instead (without and with a browser)")
+    bench.add_argument("--rates", nargs="+", type=float, default=[100.0, 500.0, 1000.0], metavar="HZ",
+                       help="with --loop: the loop rates, space-separated (default 100 500 1000)")
     bench.add_argument("--dynamics", action="store_true",
                        help="time the dynamic simulation and the rendered camera instead (frames/s, x real time)")
     bench.add_argument("--sweep", action="store_true",

@@ -218,13 +218,20 @@ def test_bench_loop_prints_one_json_object():
     import sys
 
     out = subprocess.run([sys.executable, "-m", "app.cli", "bench", "--loop", "--json", "--no-browser", "--seconds",
-                          "2"], capture_output=True, text=True, timeout=300)
+                          "2", "--rates", "1000", "100"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     report = json.loads(out.stdout)
-    assert [(r["rate_hz"], r["browser"]) for r in report["loop"]] == [(100.0, False), (500.0, False)]
+    assert [(r["rate_hz"], r["browser"]) for r in report["loop"]] == [(1000.0, False), (100.0, False)]
+    assert report["machine"]["cpu"] and report["machine"]["cores"] >= 1
     for r in report["loop"]:
         assert r["steps"] > 0 and r["period_ms_median"] > 0 and r["p99_over_dt"] > 0
         assert r["loop_priority"]
+        assert 0 < r["session_step_ms_median"] <= r["session_step_ms_p99"]
+        assert r["overrun_fraction"] == pytest.approx(r["overruns"] / r["window_steps"])
+        assert isinstance(r["meets_target"], bool)
+    bad = subprocess.run([sys.executable, "-m", "app.cli", "bench", "--loop", "--rates", "0"], capture_output=True,
+                         text=True, timeout=120)
+    assert bad.returncode == 2 and "--rates" in bad.stderr
 
 
 def test_serve_refuses_bad_arguments_by_name():

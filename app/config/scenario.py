@@ -4,6 +4,8 @@ Degrees only here (keys ending in `_deg`). Orientation targets `base_rpy_deg = [
 `R_target = R_start @ Rz(yaw) @ Ry(pitch) @ Rx(roll)` (Pinocchio's rpyToMatrix). Visual-servoing targets are
 either `desired_camera_rpy_deg` (the board as seen from the start camera turned about its own axes x, y, z by
 R = rpyToMatrix(entries)) or `desired_image_points` (normalized coordinates, one [x, y] per board corner).
+The per-step parameters `xi`, `mu`, `mu_posture` are given per step of 0.01 s, whatever `dt`: the settings carry
+them rescaled to `dt` (app/config/per_step.py).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from app.config.controller import CONTROLLERS, CORES, MODES, ControllerSettings, is_orientation
 from app.config.errors import ConfigError
 from app.config.fields import Table, check_float, check_vector, read_toml
+from app.config.per_step import per_step_at_dt
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -176,6 +179,7 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
     )
     if settings.d_activation <= settings.d_s:
         raise t.error("d_activation", f"must be larger than d_s = {settings.d_s}")
+    settings = per_step_at_dt(settings)  # xi, mu, mu_posture are given per 0.01 s step (app/config/per_step.py)
     if controller == "placo" and mode != "base_orientation":  # no gaits either
         raise t.error("controller", "the PlaCo baseline supports mode = \"base_orientation\" only")
     margin = t.float("image_margin_px", Scenario.image_margin_px, minimum=0.0)

@@ -1,9 +1,17 @@
-"""Per-step records of a run and the summary figures computed from them."""
+"""Per-step records of a run and the summary figures computed from them.
+
+`RunBookkeeping` is what the runner reads at every configuration a run passes through (net turn, CoM drift, the
+smallest distance over every non-adjacent capsule pair, the orientation error): the readable reference, in
+Python; `CompiledRunBookkeeping` does the same in one C++ call per step (app/runner/metrics.cpp, coal capsules),
+equal to 1e-9 m (tests/test_sim_core.py).
+"""
 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
+from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
 
 LIMIT_TOL = 1e-6
@@ -64,3 +72,84 @@ def limit_excess(robot: RobotModel, q: np.ndarray, v: np.ndarray, dt: float) -> 
         "measured_velocity_limit_excess": float(np.max(np.abs(vj) - lim.v_max)),
         "measured_acceleration_limit_excess": float(np.max(np.abs(acc) - lim.a_max, initial=-np.inf)),
     }
+
+
+def base_rotation(q: np.ndarray) -> np.ndarray:
+    return pin.Quaternion(q[3:7]).matrix()
+
+
+class RunBookkeeping:
+    """Over a run from `q_0`: the net turn `sum_k log3(R_k^T R_k+1)`, the CoM drift `max_k |c(q_k) - c(q_0)|`,
+    and `min_k min_pairs d(q_k)` over the capsule pairs of `pairs` (exact segment distances, minus the radii)."""
+
+    def __init__(self, robot: RobotModel, pairs: CapsuleSet):
+        self.model, self.data, self.pairs = robot.model, robot.model.createData(), pairs
+        self.reset(robot.q_d)
+
+    def reset(self, q0: np.ndarray) -> None:
+        self.com0 = pin.centerOfMass(self.model, self.data, q0).copy()  # fills oMi at q0 too
+        self.turn = np.zeros(3)
+        self.com_drift = 0.0
+        self.min_all_pairs = self._min_distance_placed()
+
+    def min_distance(self, q: np.ndarray) -> float:
+        """The smallest distance over the pairs at `q`."""
+        pin.forwardKinematics(self.model, self.data, q)
+        return self._min_distance_placed()
+
+    def _min_distance_placed(self) -> float:
+        a, b = self.pairs.world_segments(self.data)
+        return float(self.pairs.distances(a, b).d.min())
+
+    def step(self, q: np.ndarray, q_next: np.ndarray) -> None:
+        """After the step `q -> q_next`."""
+        self.turn = self.turn + pin.log3(base_rotation(q).T @ base_rotation(q_next))
+        c = pin.centerOfMass(self.model, self.data, q_next)
+        self.com_drift = max(self.com_drift, float(np.linalg.norm(c - self.com0)))
+        self.min_all_pairs = min(self.min_all_pairs, self._min_distance_placed())
+
+    def orientation_error(self, q: np.ndarray, R_target: np.ndarray) -> float:
+        """`|log3(R(q)^T R_target)|` (rad)."""
+        return float(np.linalg.norm(pin.log3(base_rotation(q).T @ R_target)))
+
+
+def capsule_arrays(pairs: CapsuleSet, model: pin.Model) -> dict[str, np.ndarray]:
+    """The capsules as the compiled core takes them: parent joint, placement `jMc` of coal's capsule frame (z
+    along the segment, centred) in the joint frame, radius, full length, and the pairs."""
+    jMc = [model.frames[f].placement * CapsuleSet.axis_placement(c) for f, c in zip(pairs.frame_ids, pairs.specs,
+                                                                                     strict=True)]
+    return {"joint": np.asarray(pairs.joint_ids, dtype=np.int64),
+            "jMc": np.array([M.homogeneous for M in jMc]).reshape(-1, 4, 4),
+            "radius": np.asarray(pairs.radius, dtype=float),
+            "length": np.array([float(np.linalg.norm(c.p2 - c.p1)) for c in pairs.specs]),
+            "pairs": np.ascontiguousarray(pairs.pairs, dtype=np.int64)}
+
+
+class CompiledRunBookkeeping:
+    """`RunBookkeeping` in C++: the same figures, one call per step."""
+
+    def __init__(self, robot: RobotModel, pairs: CapsuleSet):
+        from app.sim.kinematic import sim_core
+
+        self._core = sim_core().RunBookkeeping(robot.model.saveToString(), **capsule_arrays(pairs, robot.model))
+        self.step = self._core.step
+        self.min_distance = self._core.min_distance
+        self.orientation_error = self._core.orientation_error
+        self.reset = self._core.reset
+        self.reset(robot.q_d)
+
+    @property
+    def turn(self) -> np.ndarray:
+        return self._core.turn
+
+    @property
+    def com_drift(self) -> float:
+        return self._core.com_drift
+
+    @property
+    def min_all_pairs(self) -> float:
+        return self._core.min_all_pairs
+
+
+def make_bookkeeping(robot: RobotModel, pairs: CapsuleSet, core: str = "compiled"):
+    return CompiledRunBookkeeping(robot, pairs) if core == "compiled" else RunBookkeeping(robot, pairs)

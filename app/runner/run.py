@@ -23,7 +23,13 @@ from app.model.camera import FeatureMeasurement
 from app.model.capsules import CapsuleSet, non_adjacent_pairs
 from app.model.robot_model import RobotModel
 from app.record.records import StepRecord
-from app.runner.metrics import limit_excess, limit_violations, max_reversals_in_window, velocity_reversals_per_s
+from app.runner.metrics import (
+    limit_excess,
+    limit_violations,
+    make_bookkeeping,
+    max_reversals_in_window,
+    velocity_reversals_per_s,
+)
 from app.sim.factory import make_feature_source, make_simulation
 from app.sim.world import BoardWorld, desired_features_from_rotation
 
@@ -51,8 +57,9 @@ class ScenarioRunner:
         cfg = self.robot.config
         self.capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
         self.all_pairs = CapsuleSet(self.robot.model, cfg.capsules, non_adjacent_pairs(self.robot))
-        self._pairs_data = self.robot.model.createData()
-        self.sim = make_simulation(scenario.sim, self.robot, scenario.physics_dt)
+        self.core = scenario.core  # the simulation step and the bookkeeping follow the controller's core
+        self.book = make_bookkeeping(self.robot, self.all_pairs, self.core)
+        self.sim = make_simulation(scenario.sim, self.robot, scenario.physics_dt, self.core)
         self.controller = make_controller(
             scenario.controller, self.robot, self.capsules, scenario.settings, scenario.mode
         )
@@ -117,22 +124,19 @@ class ScenarioRunner:
         step_time = np.zeros(steps)
         parts: dict[str, np.ndarray] = {}
         residual = np.zeros(steps)
-        lin = np.zeros(steps)
-        ang = np.zeros(steps)
+        h_steps = np.zeros((steps, 6))  # the momentum each integrated step carries, [linear; angular]
         min_dist = np.full(steps, np.inf)
         status_counts: dict[str, int] = {}
         relaxations: dict[str, int] = {}
         level2_failures = 0
         s_hist = np.zeros((T, 4, 2)) if vs else None
-        com0 = sim.com(q)
-        com_drift = 0.0
+        book = self.book
+        book.reset(q)
         h0 = sim.momentum() if dynamic else np.zeros(6)
         drift = np.zeros(2)
         gap = np.zeros(T)
         lost_steps = 0
         lost_messages: set[str] = set()
-        min_all_pairs = self._min_all_pairs(q)
-        turn = np.zeros(3)
         self.target = self.R0 if not vs else features.s
         err[0] = self._error(q, features)
         if vs:
@@ -145,10 +149,11 @@ class ScenarioRunner:
             res = self.controller.step(q, features) if vs else self.controller.step(q)
             step_time[k] = time.perf_counter() - t0
             for part, seconds in res.timing.items():
-                parts.setdefault(part, np.zeros(steps))[k] = seconds
+                if part not in parts:
+                    parts[part] = np.zeros(steps)
+                parts[part][k] = seconds
             q_next, v_real = sim.step(q, res.v, dt)
-            h = sim.integrated_momentum(q, q_next, dt)
-            lin[k], ang[k] = np.linalg.norm(h[:3]), np.linalg.norm(h[3:])
+            h_steps[k] = h = sim.integrated_momentum(q, q_next, dt)
             if dynamic:
                 drift = np.maximum(drift, [np.linalg.norm(h[:3] - h0[:3]), np.linalg.norm(h[3:] - h0[3:])])
                 gap[k + 1] = sim.prediction_gap()
@@ -159,11 +164,9 @@ class ScenarioRunner:
             level2_failures += int(res.level2_failed)
             for name in res.relaxed:
                 relaxations[name] = relaxations.get(name, 0) + 1
-            turn += pin.log3(pin.Quaternion(q[3:7]).matrix().T @ pin.Quaternion(q_next[3:7]).matrix())
+            book.step(q, q_next)  # net turn, CoM drift, every non-adjacent pair's distance at q_next
             q = q_next
             qs[k + 1], vs_real[k + 1] = q, v_real
-            min_all_pairs = min(min_all_pairs, self._min_all_pairs(q))
-            com_drift = max(com_drift, float(np.linalg.norm(sim.com(q) - com0)))
             if vs:
                 if not res.features_visible:
                     lost_steps += 1
@@ -177,11 +180,13 @@ class ScenarioRunner:
                 progress(k + 1, steps)
 
         t = np.arange(T) * dt
+        lin, ang = np.linalg.norm(h_steps[:, :3], axis=1), np.linalg.norm(h_steps[:, 3:], axis=1)
         summary = {
             "scenario": sc.name,
             "robot": robot.config.name,
             "mode": sc.mode,
             "controller": sc.controller,
+            "core": self.core,
             "sim": sc.sim,
             "features": sc.features if vs else None,
             "solver": sc.settings.solver if sc.controller == "hierarchy" else "placo",
@@ -208,10 +213,10 @@ class ScenarioRunner:
                 "max_momentum_residual": float(residual.max(initial=0.0)),
                 "max_integrated_linear_momentum": float(lin.max(initial=0.0)),
                 "max_integrated_angular_momentum": float(ang.max(initial=0.0)),
-                "max_com_drift_m": com_drift,
+                "max_com_drift_m": float(book.com_drift),
                 "min_capsule_distance_m": float(min_dist.min(initial=np.inf)),
-                "min_capsule_distance_all_pairs_m": float(min_all_pairs),
-                "net_turn_deg": np.degrees(turn).tolist(),
+                "min_capsule_distance_all_pairs_m": float(book.min_all_pairs),
+                "net_turn_deg": np.degrees(book.turn).tolist(),
                 "safety_margin_m": sc.settings.d_s,
                 "qp_failures": status_counts.get("qp_failed", 0),
                 "constraint_relaxations": int(sum(relaxations.values())),
@@ -248,9 +253,7 @@ class ScenarioRunner:
 
     def _min_all_pairs(self, q: np.ndarray) -> float:
         """The smallest distance over every non-adjacent capsule pair (not only the controller's listed ones)."""
-        pin.forwardKinematics(self.robot.model, self._pairs_data, q)
-        a, b = self.all_pairs.world_segments(self._pairs_data)
-        return float(self.all_pairs.distances(a, b).d.min())
+        return self.book.min_distance(q)
 
     def _record(self, k: int, q, v, res, h_norm: float, features, err: float) -> StepRecord:
         vs = self.scenario.mode == "visual_servoing"
@@ -270,8 +273,7 @@ class ScenarioRunner:
     def _error(self, q: np.ndarray, features: FeatureMeasurement | None) -> float:
         """Error to the target in force: orientation angle (rad) or feature error norm."""
         if is_orientation(self.scenario.mode):
-            R = pin.Quaternion(q[3:7]).matrix()
-            return float(np.linalg.norm(pin.log3(R.T @ self.target)))
+            return self.book.orientation_error(q, self.target)
         return float(np.linalg.norm(features.s - self.target))
 
 

@@ -8,10 +8,16 @@ alike by the viser app, the tests and scripts (headless: nothing here imports a 
 
 Step k is due at `t0 + k dt / speed` of the wall clock. A step that starts late is an overrun; when the loop
 falls more than `max_lag_periods` behind it drops the debt instead of bursting to catch up.
+
+At 1 kHz a period has no room for a snapshot per step (building, pickling and the timing statistics cost about as
+much as the compiled step itself): snapshots go out at `publish_hz` at most, in the idle part of a period (when
+what is left of it exceeds what a publish has been costing), after every command, and whenever the session stops
+stepping; never later than `4 / publish_hz` after the last one.
 """
 
 from __future__ import annotations
 
+import gc
 import multiprocessing as mp
 import os
 import queue
@@ -42,7 +48,7 @@ class LoopSpec:
     scenario: str | None = None
     overrides: tuple[str, ...] = ()
     speed: float = 1.0
-    publish_hz: float = 100.0  # full snapshots at most this often (also after every command)
+    publish_hz: float = 100.0  # snapshots at most this often (also after every command and on pausing)
     timing_window: int = 1000  # periods kept for the statistics
     max_lag_periods: int = 5
     raise_priority: bool = True
@@ -76,6 +82,7 @@ class _Pacer:
         self.due = time.perf_counter()
         self._last_start: float | None = None
         self._sim_wall: deque[tuple[float, float]] = deque(maxlen=window)
+        self.busy: deque[float] = deque(maxlen=window)  # whole session steps: advance, recording, publishing
 
     @property
     def period(self) -> float:
@@ -101,8 +108,12 @@ class _Pacer:
         if now - self.due > self.max_lag * self.period:
             self.due = now + self.period
 
+    def finished_step(self, started: float) -> None:
+        self.busy.append(time.perf_counter() - started)
+
     def timing(self, rate_hz: float) -> LoopTiming:
         p = np.asarray(self.periods) * 1e3
+        b = np.asarray(self.busy) * 1e3
         rtf = 0.0
         if len(self._sim_wall) > 1:
             (w0, s0), (w1, s1) = self._sim_wall[0], self._sim_wall[-1]
@@ -110,11 +121,14 @@ class _Pacer:
         return LoopTiming(rate_hz=rate_hz, speed=self.speed,
                           period_ms_median=float(np.median(p)) if len(p) else 0.0,
                           period_ms_p99=float(np.percentile(p, 99)) if len(p) else 0.0,
-                          overruns=int(sum(self.late)), real_time_factor=rtf)
+                          overruns=int(sum(self.late)), real_time_factor=rtf,
+                          step_ms_median=float(np.median(b)) if len(b) else 0.0,
+                          step_ms_p99=float(np.percentile(b, 99)) if len(b) else 0.0)
 
     def reset_stats(self) -> None:
         self.periods.clear()
         self.late.clear()
+        self.busy.clear()
 
 
 def _raise_priority(niceness: int = -10, fifo_priority: int = 10) -> str:
@@ -155,19 +169,30 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
     seq = 0
     last_id = 0
     last_publish = 0.0
+    publish_cost = 0.0  # s: the recent cost of a publish, decaying, raised at once by a slower one
     min_publish = 1.0 / spec.publish_hz
 
-    def publish(detail_due: bool) -> None:
-        nonlocal seq, last_publish
+    def publish() -> None:
+        nonlocal seq, last_publish, publish_cost
+        t0 = time.perf_counter()
         seq += 1
-        snap: Snapshot = session.snapshot(detail=detail_due)
+        snap: Snapshot = session.snapshot(detail=True)
         snap.timing = pacer.timing(1.0 / session.settings.dt)
         snap.timing.priority = priority
         snap.seq, snap.wall_time, snap.last_command_id = seq, time.time(), last_id
         channel.write(snap)
         last_publish = time.perf_counter()
+        publish_cost = max(last_publish - t0, 0.95 * publish_cost)
 
-    publish(True)
+    def publish_now(now: float) -> bool:
+        """A snapshot is due and fits in what is left of this period (or is overdue, or the stepping stopped)."""
+        since = now - last_publish
+        if since < min_publish:
+            return not session.wants_step()
+        return pacer.due - now > publish_cost or since > 4 * min_publish or not session.wants_step()
+
+    gc.freeze()  # the session's objects leave the collector's generations: no long collection pauses the loop
+    publish()
     replies.put(cmd.Reply(STARTUP_ID, True, f"{session.robot.config.name} ready"))
     was_stepping = False
     parent = os.getppid()
@@ -192,7 +217,7 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
                 except queue.Empty:
                     env = None
             if answers:  # published before answering: a reply means the snapshot already shows its effect
-                publish(True)
+                publish()
                 for answer in answers:
                     replies.put(answer)
             if not session.wants_step():
@@ -213,7 +238,9 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
                 session.run_state = "paused"
                 session.message = f"step failed, paused: {type(e).__name__}: {e}"
                 was_stepping = False
-            publish(time.perf_counter() - last_publish >= min_publish)
+            if publish_now(time.perf_counter()):
+                publish()
+            pacer.finished_step(now)
     finally:
         if recorder is not None and recorder.path:
             recorder.stop()

@@ -50,6 +50,8 @@ class LoopTiming:
     overruns: int = 0  # steps in the window that started more than one period after they were due
     real_time_factor: float = 0.0  # simulation time per wall-clock time while running
     priority: str = "normal"  # the loop process's scheduling priority
+    step_ms_median: float = 0.0  # the whole session step: advance, recording and publishing
+    step_ms_p99: float = 0.0
 
 
 @dataclass

@@ -7,19 +7,20 @@ import numpy as np
 from app.config.scenario import Scenario
 from app.model.camera import FeatureMeasurement
 from app.model.robot_model import RobotModel
-from app.sim.kinematic import KinematicSimulation
+from app.sim.kinematic import make_kinematic_simulation
 from app.sim.world import BoardWorld
 
 SIMULATION_LABELS = {"kinematic": "Kinematic", "dynamic": "Dynamic"}
 FEATURE_LABELS = {"projected": "Projected", "rendered": "Rendered"}
 
 
-def make_simulation(kind: str, robot: RobotModel, physics_dt: float = 1e-3):
+def make_simulation(kind: str, robot: RobotModel, physics_dt: float = 1e-3, core: str = "compiled"):
+    """`core`: the kinematic simulation's base solve in C++ ("compiled") or its Python reference ("python")."""
     if kind == "dynamic":
         from app.sim.dynamic import DynamicSimulation
 
         return DynamicSimulation(robot, physics_dt)
-    return KinematicSimulation(robot)
+    return make_kinematic_simulation(robot, core)
 
 
 class ProjectedFeatures:

@@ -7,6 +7,9 @@ The joints move by the commanded joint velocities. The base displacement `delta_
 on the joint path, iterating the midpoint (a fixed point, converging in a few iterations): the midpoint rule,
 second-order accurate (tested against a finely sub-stepped integration of the same joint path). Stepping the
 QP's base velocity with Euler instead drifts ~1.4 deg over a 90 deg turn and moves the CoM by millimetres.
+
+`KinematicSimulation` is the readable reference; `CompiledKinematicSimulation` runs the same iteration in C++
+(app/sim/kinematic.cpp, module `app.sim._sim_core`), equal to ~1e-12 (tests/test_sim_core.py).
 """
 
 from __future__ import annotations
@@ -16,6 +19,18 @@ import pinocchio as pin
 
 from app.control.kinematics import base_velocity_from_momentum
 from app.model.robot_model import RobotModel
+
+CORES = ("compiled", "python")
+
+
+def sim_core():
+    """The compiled module; a missing build is an error that says how to build it, never a silent slow path."""
+    try:
+        from app.sim import _sim_core
+    except ImportError as e:
+        raise ImportError(f"the compiled simulation core app.sim._sim_core is not built ({e}): run `make` "
+                          "(or `pip install --no-build-isolation -e .` in the venv)") from e
+    return _sim_core
 
 
 class KinematicSimulation:
@@ -55,3 +70,32 @@ class KinematicSimulation:
 
     def com(self, q: np.ndarray) -> np.ndarray:
         return pin.centerOfMass(self.model, self.data, q).copy()
+
+
+class CompiledKinematicSimulation(KinematicSimulation):
+    """`KinematicSimulation` with the base solve, the integrated momentum and the CoM in C++: one call each,
+    writing into arrays allocated here (small `np.empty`, not a matrix made by the binding)."""
+
+    def __init__(self, robot: RobotModel, max_iterations: int = 30, tol: float = 1e-14):
+        super().__init__(robot, max_iterations, tol)
+        self._core = sim_core().KinematicStepper(robot.model.saveToString(), max_iterations, tol)
+        self.iterations = 0  # of the last step's fixed point
+
+    def step(self, q: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        q_next, v_real = np.empty(self.model.nq), np.empty(self.model.nv)
+        self.iterations = self._core.step(q, v, dt, q_next, v_real)
+        return q_next, v_real
+
+    def integrated_momentum(self, q: np.ndarray, q_next: np.ndarray, dt: float) -> np.ndarray:
+        h = np.empty(6)
+        self._core.integrated_momentum(q, q_next, dt, h)
+        return h
+
+    def com(self, q: np.ndarray) -> np.ndarray:
+        c = np.empty(3)
+        self._core.com(q, c)
+        return c
+
+
+def make_kinematic_simulation(robot: RobotModel, core: str = "compiled") -> KinematicSimulation:
+    return CompiledKinematicSimulation(robot) if core == "compiled" else KinematicSimulation(robot)

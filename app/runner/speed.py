@@ -1,0 +1,81 @@
+"""How fast a headless run goes: the real-time factor of `bench --json` and its per-part breakdown.
+
+`headless_real_time_factor`: simulated over wall-clock seconds of a 20 s `g1_yaw_90` run through the runner,
+metrics included, start-up (loading the robot, building the runner) excluded; the measure of `bench --dynamics`'
+kinematic factor. `python -m app.runner.speed [--set KEY=VALUE ...]` prints the factor and where a step's time
+goes, by part (perf_counter around each call of the run loop).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import time
+
+from app.config.robot import ROBOT_MODELS_DIR
+from app.config.scenario import load_scenario
+from app.runner.run import ScenarioRunner
+
+SCENARIOS = ROBOT_MODELS_DIR.parent / "scenarios"
+
+
+def _runner(robot: str, seconds: float, overrides: list[str]) -> ScenarioRunner:
+    path = SCENARIOS / "g1_yaw_90.toml"
+    return ScenarioRunner(load_scenario(path, [f'robot="{robot}"', f"duration_s={seconds}", *overrides]))
+
+
+def headless_real_time_factor(robot: str = "g1", seconds: float = 20.0, overrides: list[str] | None = None) -> float:
+    runner = _runner(robot, seconds, overrides or [])
+    t0 = time.perf_counter()
+    runner.run()
+    return seconds / (time.perf_counter() - t0)
+
+
+def _timed(obj, name: str, label: str, acc: dict[str, float]) -> None:
+    """Wraps `obj.name` so that its calls add their wall-clock time to `acc[label]`."""
+    f = getattr(obj, name)
+
+    @functools.wraps(f)
+    def timed(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return f(*args, **kwargs)
+        finally:
+            acc[label] = acc.get(label, 0.0) + time.perf_counter() - t0
+
+    setattr(obj, name, timed)
+
+
+def headless_breakdown(robot: str = "g1", seconds: float = 20.0, overrides: list[str] | None = None) -> dict:
+    """The factor and the ms per step of each part: the controller, the simulation step, the integrated momentum,
+    the bookkeeping (turn, CoM drift, all-pairs distance), the errors, and the rest of the loop."""
+    runner = _runner(robot, seconds, overrides or [])
+    acc: dict[str, float] = {}
+    _timed(runner.controller, "step", "controller", acc)
+    _timed(runner.sim, "step", "sim_step", acc)
+    _timed(runner.sim, "integrated_momentum", "integrated_momentum", acc)
+    _timed(runner.book, "step", "bookkeeping", acc)
+    _timed(runner, "_error", "errors", acc)
+    steps = runner.scenario.steps
+    t0 = time.perf_counter()
+    runner.run()
+    wall = time.perf_counter() - t0
+    parts = {k: 1e3 * v / steps for k, v in acc.items()}
+    parts["rest_of_loop"] = 1e3 * wall / steps - sum(parts.values())
+    return {"core": runner.core, "steps": steps, "real_time_factor": seconds / wall,
+            "step_ms": 1e3 * wall / steps, "parts_ms": parts,
+            "real_time_factor_without_controller": seconds / (wall - acc["controller"])}
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--robot", default="g1")
+    p.add_argument("--seconds", type=float, default=20.0)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    args = p.parse_args(argv)
+    print(json.dumps(headless_breakdown(args.robot, args.seconds, args.set), indent=2))
+
+
+if __name__ == "__main__":
+    main()
