@@ -166,6 +166,23 @@ def test_a_silent_address_exits_2_naming_it(tmp_path):
     assert time.monotonic() - t0 >= cluster.ADDRESS_TIMEOUT_S
 
 
+def test_ctrl_c_on_a_local_sweep_exits_130_and_stops_its_own_ray(tmp_path):
+    path = write_sweep(tmp_path, SWEEP_30.replace("seed = 3", "seed = 5"))
+    out = tmp_path / "out"
+    before = sweep_ray_dirs()
+    p = cli("sweep", str(path), "--out", str(out), "--workers", "1")
+    new = wait_for(lambda: sweep_ray_dirs() - before, 120, "the local Ray instance")
+    wait_for(lambda: p.poll() is not None or len(done_records(out)) >= 2, 300, "the first results")
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    temp = os.path.join(tempfile.gettempdir(), next(iter(new)))
+    assert not ray_processes_of(temp) and not os.path.exists(temp)  # stopped before the driver exits
+    done = done_records(out)
+    assert 2 <= len(done) < VARIANTS and len(read_table(out)) == len(done)
+    assert (out / "report.md").is_file()
+
+
 # ---- a real two-node cluster ----
 
 class Node:

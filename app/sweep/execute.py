@@ -48,7 +48,7 @@ class Progress:
             print(f"\r{self.line()}", end="\n" if final else "", file=sys.stderr, flush=True)
             return
         decile = 10 * (self.done + self.failed) // max(1, self.total)
-        if decile != self._last_decile or final:
+        if decile != self._last_decile:
             self._last_decile = decile
             print(self.line(), file=sys.stderr, flush=True)
 
