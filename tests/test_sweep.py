@@ -15,14 +15,16 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from app.cli import main
 from app.config.scenario import Scenario, load_scenario, parse_scenario
 from app.sweep import cluster
 from app.sweep.ids import resolved_scenario, variant_id
-from app.sweep.results import read_run, read_table
+from app.sweep.results import collect_rows, is_done, make_record, read_run, read_table, write_run
 from app.sweep.spec import load_sweep, so3_targets
+from app.sweep.task import WorkerRobots, run_variant
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "scenarios" / "g1_yaw_90.toml"
@@ -170,7 +172,7 @@ def test_ctrl_c_on_a_local_sweep_exits_130_and_stops_its_own_ray(tmp_path):
     path = write_sweep(tmp_path, SWEEP_30.replace("seed = 3", "seed = 5"))
     out = tmp_path / "out"
     before = sweep_ray_dirs()
-    p = cli("sweep", str(path), "--out", str(out), "--workers", "1")
+    p = cli("sweep", str(path), "--out", str(out), "--workers", "1", "--keep-trajectories")
     new = wait_for(lambda: sweep_ray_dirs() - before, 120, "the local Ray instance")
     wait_for(lambda: p.poll() is not None or len(done_records(out)) >= 2, 300, "the first results")
     p.send_signal(signal.SIGINT)
@@ -181,6 +183,27 @@ def test_ctrl_c_on_a_local_sweep_exits_130_and_stops_its_own_ray(tmp_path):
     done = done_records(out)
     assert 2 <= len(done) < VARIANTS and len(read_table(out)) == len(done)
     assert (out / "report.md").is_file()
+    for r in done:  # --keep-trajectories: the driver wrote each one beside its result
+        with np.load(out / "runs" / r["id"] / "trajectory.npz") as npz:
+            assert npz["q"].shape[0] == r["summary"]["steps"] + 1
+
+
+class FailingRobots(WorkerRobots):
+    def get(self, name):
+        raise RuntimeError("the robot exploded")
+
+
+def test_a_variant_that_raises_is_recorded_failed_and_runs_again(tmp_path):
+    variant = load_sweep(write_sweep(tmp_path, SWEEP_30)).variants[0]
+    outcome = run_variant(FailingRobots(), variant.scenario, False)
+    assert outcome["status"] == "failed" and "RuntimeError: the robot exploded" in outcome["error"]
+    record = make_record(variant, "v1", outcome)
+    write_run(tmp_path, record)
+    (row,) = collect_rows(tmp_path, [variant.id], ("k_orientation",))
+    assert row["status"] == "failed" and "the robot exploded" in row["error"] and row.get("steps") is None
+    assert row["vary.k_orientation"] == 2.0 and row["rotation_angle_deg"] > 0.0
+    assert not is_done(read_run(tmp_path, variant.id), "v1")
+    assert is_done(dict(record, status="ok"), "v1") and not is_done(dict(record, status="ok"), "v2")
 
 
 # ---- a real two-node cluster ----
@@ -264,6 +287,8 @@ def test_cluster_sweep_completes_with_every_variant_once(cluster_sweep):
         loads.setdefault(r["worker"]["pid"], set()).add(r["worker"]["robot_loads"])
     assert all(v == {1} for v in loads.values()), loads
     assert len(list((out / "plots").glob("*.png"))) == len(list((out / "plots").glob("*.svg"))) >= 4
+    (out / "report.md").unlink()
+    assert main(["sweep-report", str(out)]) == 0 and "reached" in (out / "report.md").read_text()
 
 
 def test_cluster_rows_equal_the_run_commands_of_the_report(cluster_sweep, tmp_path):

@@ -122,7 +122,11 @@ class LocalRay:
             [sys.executable, "-m", "app.sweep.supervisor", str(os.getpid()), temp_dir, *cmd],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, text=True, start_new_session=True)
         local = cls(f"127.0.0.1:{port}", supervisor, temp_dir)
-        line = _read_line(supervisor, START_TIMEOUT_S)
+        try:
+            line = _read_line(supervisor, START_TIMEOUT_S)
+        except BaseException:  # Ctrl-C while Ray starts
+            local.stop()
+            raise
         if line.strip() != "ready":
             local.stop()
             raise RuntimeError(f"the local Ray instance did not start: {line.strip() or 'no answer'}")

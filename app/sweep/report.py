@@ -52,6 +52,9 @@ def statistics(rows: list[dict]) -> dict[str, Any]:
     ok = [r for r in rows if r["status"] == "ok"]
     times = finite(r.get(TIME) for r in ok)
     dists = finite(r.get("min_capsule_distance_all_pairs_m") for r in ok)
+    margins = finite(r["min_capsule_distance_all_pairs_m"] - r["safety_margin_m"] for r in ok
+                     if r.get("min_capsule_distance_all_pairs_m") is not None and r.get("safety_margin_m") is not None)
+    d_s = {r.get("safety_margin_m") for r in ok}
     return {
         "variants": len(rows),
         "ok": len(ok),
@@ -62,7 +65,8 @@ def statistics(rows: list[dict]) -> dict[str, Any]:
         "p95_time_s": float(np.percentile(times, 95)) if times else None,
         "worst_time_s": max(times) if times else None,
         "min_all_pairs_distance_m": min(dists) if dists else None,
-        "safety_margin_m": ok[0].get("safety_margin_m") if ok else None,
+        "safety_margin_m": d_s.pop() if len(d_s) == 1 else None,  # None when d_s is varied
+        "min_distance_minus_d_s_m": min(margins) if margins else None,
     }
 
 
@@ -86,7 +90,8 @@ def write_plots(out: Path, rows: list[dict], vary_keys: list[str]) -> list[Path]
 
     ok = [r for r in rows if r["status"] == "ok"]
     targeted = [r for r in ok if r.get("rotation_angle_deg") is not None]
-    if targeted and _orientation(targeted):
+    distinct = {tuple(r[c] for c in ("target_roll_deg", "target_pitch_deg", "target_yaw_deg")) for r in targeted}
+    if len(distinct) > 1 and _orientation(targeted):  # a map of one target says nothing
         fig, ax = plt.subplots(figsize=(7, 4.5))
         reached = [r for r in targeted if r.get(TIME) is not None]
         cycles = [r.get("stroke_cycles") or 0 for r in reached]
@@ -133,16 +138,19 @@ def write_plots(out: Path, rows: list[dict], vary_keys: list[str]) -> list[Path]
         ax.set_ylabel("y")
         save(fig, "attitude_map")
 
-    dists = finite(r.get("min_capsule_distance_all_pairs_m") for r in ok)
-    if dists:
+    measured = [r for r in ok if r.get("min_capsule_distance_all_pairs_m") is not None]
+    if measured:
         fig, ax = plt.subplots(figsize=(6, 4))
-        ax.hist(np.array(dists) * 1e3, bins=min(40, max(5, len(dists) // 3)), color="tab:blue")
-        d_s = ok[0].get("safety_margin_m")
-        if d_s is not None:
-            ax.axvline(d_s * 1e3, color="k", ls="--", label=f"d_s = {d_s * 1e3:g} mm")
-            ax.axvline(d_s * 1e3 - 1.0, color="r", ls=":", label="d_s - 1 mm")
-            ax.legend()
-        ax.set_xlabel("minimum distance over all non-adjacent capsule pairs (mm)")
+        d_s = statistics(measured)["safety_margin_m"]
+        shift = 0.0 if d_s is not None else 1.0  # d_s varied: each run against its own
+        dists = np.array([r["min_capsule_distance_all_pairs_m"] - shift * r["safety_margin_m"] for r in measured])
+        ax.hist(dists * 1e3, bins=min(40, max(5, len(dists) // 3)), color="tab:blue")
+        ref = 0.0 if d_s is None else d_s * 1e3
+        ax.axvline(ref, color="k", ls="--", label="d_s" if d_s is None else f"d_s = {ref:g} mm")
+        ax.axvline(ref - 1.0, color="r", ls=":", label="d_s - 1 mm")
+        ax.legend()
+        ax.set_xlabel("minimum distance over all non-adjacent capsule pairs" + (" minus d_s" if d_s is None else "")
+                      + " (mm)")
         ax.set_ylabel("variants")
         save(fig, "min_distance_histogram")
 
@@ -204,7 +212,9 @@ def write_report(out: Path, rows: list[dict]) -> Path:
     else:
         lines += ["| figure | value |", "|---|---|"]
     lines += [f"| min distance over all pairs and runs | {_fmt(s['min_all_pairs_distance_m'], ' mm', 1e3)} "
-              f"(d_s {_fmt(s['safety_margin_m'], ' mm', 1e3, 0)}) |", ""]
+              + (f"(d_s {_fmt(s['safety_margin_m'], ' mm', 1e3, 0)}) |" if s["safety_margin_m"] is not None
+                 else "(d_s varied) |"),
+              f"| min over runs of (that distance - d_s) | {_fmt(s['min_distance_minus_d_s_m'], ' mm', 1e3)} |", ""]
 
     def badness(r: dict) -> tuple:
         if r["status"] != "ok":

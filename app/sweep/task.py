@@ -68,7 +68,8 @@ def worker_info(robots: WorkerRobots) -> dict:
     models that process has loaded so far."""
     import ray
 
-    return {"node_id": ray.get_runtime_context().get_node_id(), "host": socket.gethostname(), "pid": os.getpid(),
+    node_id = ray.get_runtime_context().get_node_id() if ray.is_initialized() else None
+    return {"node_id": node_id, "host": socket.gethostname(), "pid": os.getpid(),
             "session": os.getsid(0), "robot_loads": robots.loads}
 
 
