@@ -38,3 +38,17 @@ def test_rescaling_round_trips_and_keeps_the_extremes():
     assert mu_at(0.05, 0.02) < 0.05 < mu_at(0.05, 0.005)
     s = per_step_at_dt(ControllerSettings(dt=0.001))
     assert 0.0 < s.xi < 0.5 and s.mu > 0.05 and s.mu_posture > 5.0
+
+
+@pytest.mark.parametrize("name", ["g1_yaw_90", "g1_reorient_pitch_180"])
+def test_scenarios_meet_their_bounds_at_1_khz(name, g1):
+    from app.runner.run import ScenarioRunner
+    from tests.test_scenarios import TASK_BOUNDS, check_hard_bounds
+
+    scenario = load_scenario(SCENARIOS / f"{name}.toml", ["dt=0.001"])
+    assert scenario.steps == round(1000 * scenario.duration_s) and scenario.settings.xi < 0.1
+    s = ScenarioRunner(scenario, robot=g1).run().summary
+    check_hard_bounds(s)
+    key, bound = TASK_BOUNDS[name]
+    assert s[key] < bound, f"{key} = {s[key]}"
+    assert s["time_to_within_1_deg_s"] is not None and s["time_to_within_1_deg_s"] <= 8.0

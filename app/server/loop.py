@@ -10,14 +10,16 @@ Step k is due at `t0 + k dt / speed` of the wall clock. A step that starts late 
 falls more than `max_lag_periods` behind it drops the debt instead of bursting to catch up.
 
 At 1 kHz a period has no room for a snapshot per step (building, pickling and the timing statistics cost about as
-much as the compiled step itself): snapshots go out at `publish_hz` at most, in the idle part of a period (when
-what is left of it exceeds what a publish has been costing), after every command, and whenever the session stops
-stepping; never later than `4 / publish_hz` after the last one.
+much as the compiled step itself): snapshots go out at `publish_hz` at most, those with the capsule view and the
+active constraints (`detail`, the costly part) at `detail_hz` at most, each in the idle part of a period (when
+what is left of it exceeds what such a publish has been costing) and never later than 4 of its periods after the
+last one; a detailed one after every command and whenever the session stops stepping.
 """
 
 from __future__ import annotations
 
 import gc
+import math
 import multiprocessing as mp
 import os
 import queue
@@ -49,6 +51,7 @@ class LoopSpec:
     overrides: tuple[str, ...] = ()
     speed: float = 1.0
     publish_hz: float = 100.0  # snapshots at most this often (also after every command and on pausing)
+    detail_hz: float = 30.0  # snapshots with the capsule view and active constraints at most this often (the UI's)
     timing_window: int = 1000  # periods kept for the statistics
     max_lag_periods: int = 5
     raise_priority: bool = True
@@ -72,17 +75,51 @@ def check_speed(value) -> float:
     return check_float("speed", value, positive=True, minimum=0.01, maximum=100.0)
 
 
+class _Ring:
+    """The last `n` values of a per-step figure in an array allocated once: turning a deque of 1000 floats into
+    an array for the statistics cost more than a 1 kHz period leaves."""
+
+    def __init__(self, n: int):
+        self._a = np.zeros(max(1, n))
+        self._i = 0
+        self._n = 0
+
+    def append(self, x: float) -> None:
+        self._a[self._i] = x
+        self._i = (self._i + 1) % len(self._a)
+        self._n = min(self._n + 1, len(self._a))
+
+    def values(self) -> np.ndarray:
+        return self._a[: self._n] if self._n < len(self._a) else self._a
+
+    def __len__(self) -> int:
+        return self._n
+
+    def clear(self) -> None:
+        self._i = self._n = 0
+
+
+def _median_p99_ms(ring: _Ring) -> tuple[float, float]:
+    """Median and 99th percentile (nearest rank), in ms, by one partial sort (np.percentile costs ~5x more)."""
+    n = len(ring)
+    if not n:
+        return 0.0, 0.0
+    k50, k99 = (n - 1) // 2, min(n - 1, math.ceil(0.99 * n) - 1)
+    part = np.partition(ring.values(), (k50, k99))
+    return 1e3 * float(part[k50]), 1e3 * float(part[k99])
+
+
 class _Pacer:
     """Fixed-rate schedule on the wall clock and the statistics of the periods actually run."""
 
     def __init__(self, dt: float, speed: float, window: int, max_lag: int):
         self.dt, self.speed, self.max_lag = dt, speed, max_lag
-        self.periods: deque[float] = deque(maxlen=window)
-        self.late: deque[bool] = deque(maxlen=window)
+        self.periods = _Ring(window)
+        self.late = _Ring(window)  # 1.0 for a step that started more than a period after it was due
         self.due = time.perf_counter()
         self._last_start: float | None = None
         self._sim_wall: deque[tuple[float, float]] = deque(maxlen=window)
-        self.busy: deque[float] = deque(maxlen=window)  # whole session steps: advance, recording, publishing
+        self.busy = _Ring(window)  # whole session steps: advance, recording, publishing
 
     @property
     def period(self) -> float:
@@ -101,7 +138,7 @@ class _Pacer:
     def started_step(self, now: float, sim_t: float) -> None:
         if self._last_start is not None:
             self.periods.append(now - self._last_start)
-        self.late.append(now - self.due > self.period)
+        self.late.append(float(now - self.due > self.period))
         self._last_start = now
         self._sim_wall.append((now, sim_t))
         self.due += self.period
@@ -112,23 +149,31 @@ class _Pacer:
         self.busy.append(time.perf_counter() - started)
 
     def timing(self, rate_hz: float) -> LoopTiming:
-        p = np.asarray(self.periods) * 1e3
-        b = np.asarray(self.busy) * 1e3
+        (p50, p99), (b50, b99) = _median_p99_ms(self.periods), _median_p99_ms(self.busy)
         rtf = 0.0
         if len(self._sim_wall) > 1:
             (w0, s0), (w1, s1) = self._sim_wall[0], self._sim_wall[-1]
             rtf = (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
         return LoopTiming(rate_hz=rate_hz, speed=self.speed,
-                          period_ms_median=float(np.median(p)) if len(p) else 0.0,
-                          period_ms_p99=float(np.percentile(p, 99)) if len(p) else 0.0,
-                          overruns=int(sum(self.late)), real_time_factor=rtf,
-                          step_ms_median=float(np.median(b)) if len(b) else 0.0,
-                          step_ms_p99=float(np.percentile(b, 99)) if len(b) else 0.0)
+                          period_ms_median=p50, period_ms_p99=p99, overruns=int(self.late.values().sum()),
+                          real_time_factor=rtf, step_ms_median=b50, step_ms_p99=b99)
 
     def reset_stats(self) -> None:
         self.periods.clear()
         self.late.clear()
         self.busy.clear()
+
+
+FINE_WAIT_S = 2e-3  # the last part of a wait for a step: a precise sleep, the queue polled once before it
+SPIN_S = 1e-4  # and its last 0.1 ms spun on the clock (a sleep's wake-up comes a few tens of us late)
+
+
+def _sleep_until(t: float) -> None:
+    d = t - time.perf_counter()
+    if d > SPIN_S:
+        time.sleep(d - SPIN_S)
+    while time.perf_counter() < t:
+        pass
 
 
 def _raise_priority(niceness: int = -10, fifo_priority: int = 10) -> str:
@@ -168,28 +213,35 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
         session.recording = recorder.start(spec.record_path)
     seq = 0
     last_id = 0
-    last_publish = 0.0
-    publish_cost = 0.0  # s: the recent cost of a publish, decaying, raised at once by a slower one
-    min_publish = 1.0 / spec.publish_hz
+    last_publish = last_detail = 0.0
+    publish_cost = {False: 0.0, True: 0.0}  # s, by detail: the recent cost, decaying, raised at once by a slower one
+    min_publish, min_detail = 1.0 / spec.publish_hz, 1.0 / min(spec.detail_hz, spec.publish_hz)
 
-    def publish() -> None:
-        nonlocal seq, last_publish, publish_cost
+    def publish(detail: bool = True) -> None:
+        nonlocal seq, last_publish, last_detail
         t0 = time.perf_counter()
         seq += 1
-        snap: Snapshot = session.snapshot(detail=True)
+        snap: Snapshot = session.snapshot(detail=detail)
         snap.timing = pacer.timing(1.0 / session.settings.dt)
         snap.timing.priority = priority
         snap.seq, snap.wall_time, snap.last_command_id = seq, time.time(), last_id
         channel.write(snap)
         last_publish = time.perf_counter()
-        publish_cost = max(last_publish - t0, 0.95 * publish_cost)
+        if detail:
+            last_detail = last_publish
+        publish_cost[detail] = max(last_publish - t0, 0.95 * publish_cost[detail])
 
-    def publish_now(now: float) -> bool:
-        """A snapshot is due and fits in what is left of this period (or is overdue, or the stepping stopped)."""
-        since = now - last_publish
-        if since < min_publish:
-            return not session.wants_step()
-        return pacer.due - now > publish_cost or since > 4 * min_publish or not session.wants_step()
+    def publish_after_step(now: float) -> None:
+        """A snapshot that is due and fits in what is left of this period, or is overdue; a detailed one when the
+        stepping stopped."""
+        if not session.wants_step():
+            publish(True)
+            return
+        left = pacer.due - now
+        for detail, last, every in ((True, last_detail, min_detail), (False, last_publish, min_publish)):
+            if now - last >= every and (left > publish_cost[detail] or now - last > 4 * every):
+                publish(detail)
+                return
 
     gc.freeze()  # the session's objects leave the collector's generations: no long collection pauses the loop
     publish()
@@ -200,9 +252,11 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
         while not stop.is_set():
             if os.getppid() != parent:  # the app died without stopping us (SIGKILL): never run unattended
                 break
-            timeout = max(0.0, pacer.due - time.perf_counter()) if session.wants_step() else 0.05
-            try:
-                env = commands.get(timeout=timeout) if timeout > 0 else commands.get_nowait()
+            wants = session.wants_step()
+            remaining = pacer.due - time.perf_counter() if wants else 0.05
+            try:  # a queue's timed wait rounds up to whole milliseconds (poll(2)): it ends a millisecond early
+                env = commands.get(timeout=remaining - FINE_WAIT_S / 2 if wants else remaining) \
+                    if remaining > FINE_WAIT_S or not wants else commands.get_nowait()
             except queue.Empty:
                 env = None
             answers = []
@@ -225,7 +279,10 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
                 continue
             now = time.perf_counter()
             if now < pacer.due:
-                continue
+                if pacer.due - now > FINE_WAIT_S:
+                    continue
+                _sleep_until(pacer.due)
+                now = time.perf_counter()
             if not was_stepping:
                 pacer.restart()
                 now = pacer.due
@@ -238,8 +295,7 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
                 session.run_state = "paused"
                 session.message = f"step failed, paused: {type(e).__name__}: {e}"
                 was_stepping = False
-            if publish_now(time.perf_counter()):
-                publish()
+            publish_after_step(time.perf_counter())
             pacer.finished_step(now)
     finally:
         if recorder is not None and recorder.path:
