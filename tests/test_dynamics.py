@@ -239,7 +239,7 @@ def test_feedforward_map_gives_the_joints_the_reference_acceleration(g1, mj, see
 
 def test_servo_torque_is_computed_at_each_physics_step_start_and_held(g1):
     """A 1 kHz digital servo: the torque of a physics step is the servo law at the state measured at its start,
-    with the reference at the step's midpoint."""
+    with the reference at the step's midpoint and the feed-forward map extrapolated from the last two periods'."""
     sim = DynamicSimulation(g1)
     rng = np.random.default_rng(5)
     q = sim.q
@@ -247,16 +247,27 @@ def test_servo_torque_is_computed_at_each_physics_step_start_and_held(g1):
         v_cmd = np.zeros(g1.nv)
         v_cmd[6:] = 0.3 * rng.normal(size=g1.n)
         q, _ = sim.step(q, v_cmd, 0.01)
-    qpos0, qvel0 = sim.data.qpos.copy(), sim.data.qvel.copy()
-    q, _ = sim.step(q, v_cmd, sim.physics_dt)  # one physics step: its torque is left in qfrc_applied
-    data = mujoco.MjData(sim.model)
-    data.qpos[:], data.qvel[:] = qpos0, qvel0
-    M, bias = mass_matrix_and_bias(sim.model, data, sim.state)
     qj, vj = sim.state.qpos_joints, sim.state.qvel_joints
-    expected = sim.servo.torque(M, bias, qpos0[qj], qvel0[vj], *sim.reference.at(0.5 * sim.physics_dt))
-    np.testing.assert_allclose(sim.data.qfrc_applied[vj], expected, rtol=1e-10, atol=1e-10)
-    np.testing.assert_array_equal(sim.data.qfrc_applied[:6], 0.0)  # internal torques only: the base is free
-    assert np.max(np.abs(expected)) > 0.1  # N m: else the comparison would not test it
+    maps, h = [], sim.physics_dt
+    for k in range(2):  # two periods of one physics step each: each one's torque is left in qfrc_applied
+        data = mujoco.MjData(sim.model)
+        data.qpos[:], data.qvel[:] = sim.data.qpos, sim.data.qvel
+        M, bias = mass_matrix_and_bias(sim.model, data, sim.state)
+        maps.append(sim.servo.feedforward_map(M, bias))
+        q, _ = sim.step(q, v_cmd, h)
+        q_ref, v_ref, a_ref = (x[None] for x in sim.reference.at(0.5 * h))
+        (S, c), trend = maps[-1], None
+        if k == 1:  # the previous period had the same dt: the map moves on as it did
+            trend = (np.array([0.5]), S - maps[0][0], c - maps[0][1])
+        else:  # after periods of another dt, the map at the measured state alone: the servo law at that state
+            np.testing.assert_allclose(sim.servo.controls(q_ref, v_ref, a_ref, S, c)[0], sim.servo.torque(
+                M, bias, np.zeros(g1.n), np.zeros(g1.n), q_ref[0], v_ref[0], a_ref[0]), rtol=1e-12, atol=1e-12)
+        u = sim.servo.controls(q_ref, v_ref, a_ref, S, c, trend)[0]
+        expected = u - sim.servo.kp * data.qpos[qj] - sim.servo.kd * data.qvel[vj]
+        np.testing.assert_allclose(sim.data.qfrc_applied[vj], expected, rtol=1e-10, atol=1e-10)
+        np.testing.assert_array_equal(sim.data.qfrc_applied[:6], 0.0)  # internal torques only: the base is free
+        assert np.max(np.abs(expected)) > 0.1  # N m: else the comparison would not test it
+    assert np.max(np.abs(maps[1][1] - maps[0][1])) > 0.0  # the trend term was not zero
 
 
 # --- closed loop on physics ----------------------------------------------------------------------------------------

@@ -2,10 +2,10 @@
 physics lets it.
 
 Every control period the controller's command `v` (computed on the state this simulation measured) becomes the
-servos' reference (`app.sim.servo`), and physics runs `dt / physics_dt` steps (a 1 kHz servo by default). The
-servo is MuJoCo's own actuators: once per period Python takes the feed-forward map at the measured state and the
-reference part of the torque for each physics step; MuJoCo applies the PD part at every integrator stage. What
-comes back is the measured state `(q, v)` in Pinocchio's conventions.
+servos' reference (`app.sim.servo`), and physics runs `dt / physics_dt` steps (a 1 kHz servo by default). Once
+per period the feed-forward map is taken at the measured state and the reference part of the torque computed for
+every physics step; each physics step then adds the PD part from the state at its start: one vector update and
+`mj_step`. What comes back is the measured state `(q, v)` in Pinocchio's conventions.
 
 Beside it runs the kinematic prediction: the same commands integrated by the controller's own model
 (`KinematicSimulation`, momentum-conserving), whose joints are the servo reference's points. The angle between the
@@ -21,7 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from app.model.robot_model import RobotModel
-from app.sim.kinematic import KinematicSimulation
+from app.sim.kinematic import make_kinematic_simulation
 from app.sim.mujoco_model import MujocoState, build_model
 from app.sim.servo import HermiteReference, JointServo, apparent_joint_inertia, hermite_basis
 
@@ -30,7 +30,8 @@ _DIVERGED = (int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN
 
 
 class DynamicSimulation:
-    def __init__(self, robot: RobotModel, physics_dt: float = 1e-3):
+    def __init__(self, robot: RobotModel, physics_dt: float = 1e-3, core: str = "compiled"):
+        """`core`: the kinematic prediction's base solve, compiled or the Python reference."""
         self.robot = robot
         self.physics_dt = physics_dt
         self.model = build_model(robot, physics_dt, meshes=False)
@@ -42,10 +43,10 @@ class DynamicSimulation:
             raise ValueError("the dynamic simulation takes a free base and 1-dof joints only")
         self._to_mj = np.argsort(self.state.qvel_joints)  # a joint vector in Pinocchio order -> MuJoCo's order
         self._perm_ix = np.ix_(self._perm, self._perm)
-        self._basis: dict[tuple[int, float], np.ndarray] = {}  # (steps per period, dt) -> the Hermite basis
+        self._basis: dict[tuple[int, float], tuple] = {}  # (steps per period, dt) -> sample times, Hermite basis
         self._M = np.zeros((self.model.nv, self.model.nv))
         self.set_servo(JointServo(self._joint_inertia(robot.q_d), cfg.servo_hz, cfg.damping_ratio, cfg.feedforward))
-        self.prediction = KinematicSimulation(robot)
+        self.prediction = make_kinematic_simulation(robot, core)
         self._pin_data = robot.model.createData()
         self.reset(robot.q_d)
 
@@ -77,6 +78,7 @@ class DynamicSimulation:
         self.reference.v1 = v[6:].copy()
         self.q_pred = self.q.copy()
         self.time = 0.0
+        self._last_map: tuple[np.ndarray, np.ndarray, float] | None = None  # the last period's (S, c, dt)
         self.timing = {"prediction_s": 0.0, "servo_s": 0.0, "physics_s": 0.0, "periods": 0}
 
     def step(self, q: np.ndarray, v_cmd: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -119,16 +121,22 @@ class DynamicSimulation:
         return self.q, self.v
 
     def _servo_controls(self, n_sub: int, dt: float) -> np.ndarray:
-        """The actuators' reference part for each of the period's `n_sub` physics steps (n_sub x n), sampled at
-        each step's midpoint, with the feed-forward map taken at the measured state."""
+        """The servo's reference part for each of the period's `n_sub` physics steps (n_sub x n, MuJoCo's joint
+        order), sampled at each step's midpoint, with the feed-forward map taken at the measured state and moving
+        on as it did over the last period (when that one had the same `dt`)."""
         m, d = self.model, self.data
         mujoco.mj_forward(m, d)  # the mass matrix and bias at the measured state (mj_step leaves a stage's)
         S, c = self.servo.feedforward_map(self._mass_matrix(), d.qfrc_bias[self._perm])
-        B = self._basis.get((n_sub, dt))
-        if B is None:
-            B = self._basis[(n_sub, dt)] = hermite_basis((np.arange(n_sub) + 0.5) * self.physics_dt / dt, dt)
+        key = (n_sub, dt)
+        if key not in self._basis:
+            s = (np.arange(n_sub) + 0.5) * self.physics_dt / dt
+            self._basis[key] = (s, hermite_basis(s, dt))
+        s, B = self._basis[key]
+        last = self._last_map
+        trend = (s, S - last[0], c - last[1]) if last is not None and last[2] == dt else None
+        self._last_map = (S, c, dt)
         q_ref, v_ref, a_ref = self.reference.sample_basis(B)
-        return self.servo.controls(q_ref, v_ref, a_ref, S, c)[:, self._to_mj]
+        return self.servo.controls(q_ref, v_ref, a_ref, S, c, trend)[:, self._to_mj]
 
     def integrated_momentum(self, q: np.ndarray, q_next: np.ndarray, dt: float) -> np.ndarray:
         """The momentum [linear; angular] of the simulated state after the step (physics conserves it, up to the

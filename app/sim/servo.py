@@ -11,10 +11,11 @@ where `tau_ff` is the floating-base inverse dynamics of the reference accelerati
 
     tau_ff = S a_ref + c,   S = M_jj - M_jb M_bb^-1 M_bj,   c = b_j - M_jb M_bb^-1 b_b.
 
-`S` and `c` are taken once per control period at the measured state, so that Python stays out of the 1 kHz
-loop: MuJoCo's own actuators apply the PD part at every integrator stage (`force = u - Kp q - Kd qdot`), and the
-reference part `u = Kp q_ref + Kd v_ref + tau_ff` is held over each physics step at its midpoint
-(`JointServo.controls`).
+`S` and `c` are taken once per control period at the measured state and extrapolated linearly over the period
+from the previous period's (the state moves on during the period); the reference part `u = Kp q_ref + Kd v_ref +
+tau_ff` is then computed for every physics step of the period at once (`JointServo.controls`), at each step's
+midpoint. The 1 kHz loop itself is a digital servo: `u_i - Kp q - Kd qdot` from the state at the start of each
+physics step, held over it.
 
 The gains come from the inertia each joint's own torque meets with the base and every other joint free,
 `m_i = 1 / [S^-1]_ii` (rotor inertias included) at `q_d`: `Kp = m_i w^2`, `Kd = 2 zeta m_i w`.
@@ -112,11 +113,17 @@ class JointServo:
         c = bias[6:] - Mbj.T @ X[:, n]
         return S, c
 
-    def controls(self, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, S: np.ndarray,
-                 c: np.ndarray) -> np.ndarray:
+    def controls(self, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray, S: np.ndarray, c: np.ndarray,
+                 trend: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """The reference part `u = Kp q_ref + Kd v_ref + S a_ref + c` of the torque (rows: samples in time); the
-        actuator adds `-Kp q - Kd qdot` from the state at each integrator stage."""
-        return self.kp * q_ref + self.kd * v_ref + a_ref @ S.T + c
+        servo adds `-Kp q - Kd qdot` from the measured state. With `trend = (s, dS, dc)` the map moves on linearly
+        over the period, `S + s dS` and `c + s dc` (`s` each sample's fraction of the period, `dS`, `dc` the
+        change over the last period)."""
+        u = self.kp * q_ref + self.kd * v_ref + a_ref @ S.T + c
+        if trend is not None:
+            s, dS, dc = trend
+            u += s[:, None] * (a_ref @ dS.T + dc)
+        return u
 
     def torque(self, M: np.ndarray, bias: np.ndarray, q_j: np.ndarray, v_j: np.ndarray, q_ref: np.ndarray,
                v_ref: np.ndarray, a_ref: np.ndarray) -> np.ndarray:
