@@ -347,12 +347,12 @@ INTEGER_KEYS = ("steps", "qp_failures", "constraint_relaxations", "level2_failur
                 "max_velocity_reversals_in_1s", "stroke_cycles", "lost_steps")
 
 
-RENDERED_S = 5.0  # the rendered-camera scenarios, at this duration: their MuJoCo images cost a minute each in full
+RENDERED_S = 7.0  # the rendered-camera scenarios, this long (past the 3-6 s occlusion): in full, a minute each
 
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
 def test_each_shipped_scenario_runs_the_same_with_both_cores(g1, path):
-    """Full duration (the rendered-camera ones: the first 5 s): equal integer keys, time to 1 deg within one dt,
+    """Full duration (the rendered-camera ones: the first 7 s): equal integer keys, time to 1 deg within one dt,
     errors within 1e-4 deg (1e-6 in feature units), distances within 1e-6 m."""
     rendered = 'features = "rendered"' in path.read_text(encoding="utf-8")
     summaries = {}
