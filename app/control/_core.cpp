@@ -3,6 +3,7 @@
 // step's figures into buffers allocated once, which Python reads as numpy views (`v`, `out`).
 #include "app/control/controller.hpp"  // first: Pinocchio's fwd.hpp sets Boost.MPL's limits
 
+#include <algorithm>
 #include <map>
 #include <sstream>
 #include <string>
@@ -103,16 +104,22 @@ struct Core {
     return Controller(model, static_cast<pinocchio::FrameIndex>(camera_frame), lim, qd, caps, cs, mode);
   }
 
-  void step(Array1 q, nb::object s_obj, nb::object Z_obj, bool all_visible, bool hold) {
+  // Raises ValueError on a q that is not nq finite numbers (Python names it `q`).
+  void step(Array1 q, nb::object s_obj, nb::object Z_obj, nb::object visible_obj, bool hold) {
     const auto nq = static_cast<size_t>(controller.model.nq);
     if (q.shape(0) != nq) throw nb::value_error("q: wrong size");
     const Eigen::Map<const Vector> qv(q.data(), controller.model.nq);
+    if (!qv.allFinite()) throw nb::value_error("q: not finite");
     const RowMatrix* sp = nullptr;
     const Vector* Zp = nullptr;
+    bool all_visible = false;
     if (!s_obj.is_none()) {
       const auto s = nb::cast<Array2>(s_obj);
       const auto Z = nb::cast<Array1>(Z_obj);
-      if (s.shape(1) != 2 || Z.shape(0) != s.shape(0)) throw nb::value_error("features: s is N x 2, Z has N depths");
+      const auto visible = nb::cast<nb::ndarray<const bool, nb::ndim<1>, nb::c_contig, nb::device::cpu>>(visible_obj);
+      if (s.shape(1) != 2 || Z.shape(0) != s.shape(0) || visible.shape(0) != s.shape(0))
+        throw nb::value_error("features: s is N x 2, Z and visible have N entries");
+      all_visible = std::all_of(visible.data(), visible.data() + visible.shape(0), [](bool b) { return b; });
       s_.resize(static_cast<Eigen::Index>(s.shape(0)), 2);
       std::copy(s.data(), s.data() + 2 * s.shape(0), s_.data());
       Z_ = Eigen::Map<const Vector>(Z.data(), static_cast<Eigen::Index>(Z.shape(0)));
@@ -181,8 +188,11 @@ NB_MODULE(_core, m) {
            nb::arg("a_max"), nb::arg("base_v_max"), nb::arg("q_d"), nb::arg("parent_joint"),
            nb::arg("parent_frame"), nb::arg("placement"), nb::arg("radius"), nb::arg("length"), nb::arg("pairs"),
            nb::arg("settings"), nb::arg("mode"))
-      .def("step", &Core::step, nb::arg("q"), nb::arg("s").none(), nb::arg("Z").none(), nb::arg("all_visible"),
+      .def("step", &Core::step, nb::arg("q"), nb::arg("s").none(), nb::arg("Z").none(), nb::arg("visible").none(),
            nb::arg("hold"), "One control step: writes `v` and `out`.")
+      .def_prop_rw("fail_every_solve", [](Core& c) { return c.controller.hierarchy.solver.fail_every_solve; },
+                   [](Core& c, bool b) { c.controller.hierarchy.solver.fail_every_solve = b; },
+                   "Tests only: every QP fails (the fallback's path), as test_fallbacks' FailingBackend.")
       .def("reset", [](Core& c) { c.controller.reset(); })
       .def_prop_ro("v", [](Core& c) { return view(c.controller.v); }, nb::rv_policy::reference_internal)
       .def_prop_ro("v_prev", [](Core& c) { return view(c.controller.v_prev); }, nb::rv_policy::reference_internal)

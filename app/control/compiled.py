@@ -25,6 +25,7 @@ from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
 
 SOLVERS = ("daqp",)
+_VISUAL_SERVOING = MODES.index("visual_servoing")
 
 
 def load_core():
@@ -144,14 +145,21 @@ class CompiledController(HierarchicalController):
     # --- the control step -----------------------------------------------------------------------------------
     def step(self, q: np.ndarray, features: FeatureMeasurement | None = None, hold: bool = False) -> StepResult:
         core = self._core
-        q = self._checked_q(q)
-        core.set_orientation_target(self.orientation.R_des)  # a reorientation sets it directly
+        if type(q) is not np.ndarray or q.dtype != np.float64:
+            q = self._checked_q(q)
+        if self._core.mode != _VISUAL_SERVOING or self.stroking:
+            core.set_orientation_target(self.orientation.R_des)  # a reorientation sets it directly
         if self.stroking:
             core.set_stroke_reference(self.stroke.q_ref, self.stroke.v_ref)
-        if features is None:
-            core.step(q, None, None, False, hold)
-        else:
-            core.step(q, features.s, features.Z, features.all_visible, hold)
+        try:
+            if features is None:
+                core.step(q, None, None, None, hold)
+            else:
+                core.step(q, features.s, features.Z, features.visible, hold)
+        except ValueError as e:
+            if str(e).startswith("q:"):
+                self._checked_q(q)  # the reference's error, naming `q`
+            raise
         self._stepped = True
         (status, error, residual, d_min, visible, level2_failed, _, t_kin, t_coll, t_tasks, t_qp, n_relaxed, r0, r1,
          _) = self._out.tolist()

@@ -80,7 +80,7 @@ bool StrictHierarchy::qp_solve(const Matrix& P, const Vector& q, const RowMatrix
   qp_.h = h;
   qp_.lb = lb;
   qp_.ub = ub;
-  return solver_.solve(qp_, x);
+  return solver.solve(qp_, x);
 }
 
 bool StrictHierarchy::exact(const TaskRows& task1, const TaskRows& task2, double eps2, const HardConstraints& c,
@@ -93,7 +93,7 @@ bool StrictHierarchy::exact(const TaskRows& task1, const TaskRows& task2, double
   qp_.b = *task1.target;
   level2_cost(task2, eps2, v_prev, mu2, qp_.P, qp_.q);
   Vector x;
-  if (!solver_.solve(qp_, x)) return false;
+  if (!solver.solve(qp_, x)) return false;
   v_of(x, out.v);
   out.relaxed.clear();
   out.level2_ok = true;

@@ -40,6 +40,7 @@ class StrictHierarchy {
   int n, nv;
   double eps1, w_slack;
   bool exact_first = true;
+  DaqpSolver solver;
 
  private:
   void eliminate_base(const HardConstraints& c);
@@ -60,7 +61,6 @@ class StrictHierarchy {
   Matrix NtN_, eye_;
   RowMatrix G_;  // [F; D]: base bounds (12 rows), then dampers
   Vector h_;
-  DaqpSolver solver_;
   QP qp_;
 };
 

@@ -42,6 +42,7 @@ class DaqpSolver {
   // The solution in x; false where daqp's exit flag is below 1 or the solution is not finite.
   bool solve(const QP& qp, Vector& x) {
     constexpr double inf = 1e30;
+    if (fail_every_solve) return false;
     const auto n = qp.q.size(), m_eq = qp.b.size(), m_in = qp.h.size(), m = n + m_eq + m_in;
     constraints_.resize(m_eq + m_in, n);
     constraints_.topRows(m_eq) = qp.A;
@@ -70,6 +71,7 @@ class DaqpSolver {
   }
 
   int exitflag = 0;
+  bool fail_every_solve = false;  // tests only: every solve fails, as test_fallbacks' FailingBackend does
 
  private:
   DAQPSettings settings_;
