@@ -166,3 +166,12 @@ def test_bench_json_has_the_figures_the_readme_quotes(tmp_path):
     assert set(report["split_ms_median"]["visual_servoing"]) == {"kinematics", "collision", "tasks", "qp"}
     assert report["backends"]["daqp"]["visual_servoing"]["qp_failures"] == 0
     assert report["ratio_rounds"] == 2 and report["lean_loop"]["orientation_ratio_vs_placo"] > 0
+    # issue 12: both cores and PlaCo from the same rounds; the keys without a prefix are the compiled core's
+    assert report["core"] == "compiled"
+    assert report["machine"]["cpu"] and report["machine"]["cores"] >= 1
+    for mode in ("orientation", "vs"):
+        assert report[f"compiled_speedup_{mode}"] == pytest.approx(
+            report[f"python_{mode}_step_ms_median"] / report[f"{mode}_step_ms_median"])
+    assert report["vs_step_over_placo_orientation_step"] == pytest.approx(
+        report["vs_step_ms_median"] / report["placo_orientation_step_ms_median"])
+    assert 0 < report["solver_share"]["orientation"] < 1
