@@ -374,3 +374,14 @@ def test_each_shipped_scenario_runs_the_same_with_both_cores(g1, path):
             assert cc[key] == pytest.approx(value, abs=1e-6), key
         elif "feature_error" in key and isinstance(value, float):
             assert cc[key] == pytest.approx(value, abs=1e-6), key
+
+
+def test_replay_verify_reruns_with_the_recorded_core():
+    from app.record.verify import _scenario, recorded_core
+
+    data = {"mode": "base_orientation", "duration_s": 0.1, "target": {"base_rpy_deg": [0.0, 0.0, 10.0]}}
+    assert recorded_core({"settings": {"solver": "daqp"}}) == "python"  # recorded before the compiled core
+    assert recorded_core({"core": "compiled", "settings": {"core": "compiled"}}) == "compiled"
+    assert recorded_core({"settings": {"core": "python"}}) == "python"
+    assert _scenario({"core": "compiled"}, data).core == "compiled"
+    assert _scenario({}, {**data, "core": "compiled"}).core == "python"
