@@ -11,9 +11,8 @@ falls more than `max_lag_periods` behind it drops the debt instead of bursting t
 
 At 1 kHz a period has no room for a snapshot per step (building, pickling and the timing statistics cost about as
 much as the compiled step itself): snapshots go out at `publish_hz` at most, those with the capsule view and the
-active constraints (`detail`, the costly part) at `detail_hz` at most, each in the idle part of a period (when
-what is left of it exceeds what such a publish has been costing) and never later than 4 of its periods after the
-last one; a detailed one after every command and whenever the session stops stepping.
+active constraints (`detail`, the costly part) at `detail_hz` at most, in the idle part of the periods
+(`_Publisher`); a detailed one at once after every command and whenever the session stops stepping.
 """
 
 from __future__ import annotations
@@ -193,6 +192,66 @@ def _raise_priority(niceness: int = -10, fifo_priority: int = 10) -> str:
     return f"nice {os.nice(0)}"
 
 
+class _Publisher:
+    """Snapshots into the channel without overrunning the loop's periods.
+
+    The work comes in units that each fit the idle part of a period: a light snapshot (built and written), or a
+    detailed one (the capsule view, the active constraints) in two periods, built in one and written in the next.
+    A unit goes when due and when what is left of the period exceeds what it has been costing (a decaying maximum),
+    or when overdue by 4 of its periods.
+    """
+
+    def __init__(self, session, pacer: _Pacer, channel: LatestValue, priority: str, publish_hz: float,
+                 detail_hz: float):
+        self.session, self.pacer, self.channel, self.priority = session, pacer, channel, priority
+        self.min_publish, self.min_detail = 1.0 / publish_hz, 1.0 / min(detail_hz, publish_hz)
+        self.cost = {"light": 0.0, "build": 0.0, "write": 0.0}  # s
+        self.pending: Snapshot | None = None  # built, to be written
+        self.seq = self.last_id = 0
+        self.last = self.last_detail = 0.0  # when the last snapshot was written, the last detailed one built
+
+    def _write(self, snap: Snapshot) -> None:
+        self.seq += 1
+        snap.timing = self.pacer.timing(1.0 / self.session.settings.dt)
+        snap.timing.priority = self.priority
+        snap.seq, snap.wall_time, snap.last_command_id = self.seq, time.time(), self.last_id
+        self.channel.write(snap)
+        self.last = time.perf_counter()
+
+    def _timed(self, unit: str, work) -> None:
+        t0 = time.perf_counter()
+        work()
+        self.cost[unit] = max(time.perf_counter() - t0, 0.95 * self.cost[unit])
+
+    def now(self) -> None:
+        """A detailed snapshot at once (at the start, after commands, when the stepping stops)."""
+        self.pending = None
+        self._write(self.session.snapshot(detail=True))
+        self.last_detail = self.last
+
+    def after_step(self, now: float) -> None:
+        if not self.session.wants_step():
+            self.now()
+            return
+        left = self.pacer.due - now
+
+        def fits(unit: str, since: float, every: float) -> bool:
+            return left > self.cost[unit] or since > 4 * every
+
+        if self.pending is not None:
+            if fits("write", now - self.last_detail, self.min_detail):
+                snap, self.pending = self.pending, None
+                self._timed("write", lambda: self._write(snap))
+        elif now - self.last_detail >= self.min_detail and fits("build", now - self.last_detail, self.min_detail):
+            self.last_detail = now
+            self._timed("build", self._build)
+        elif now - self.last >= self.min_publish and fits("light", now - self.last, self.min_publish):
+            self._timed("light", lambda: self._write(self.session.snapshot(detail=False)))
+
+    def _build(self) -> None:
+        self.pending = self.session.snapshot(detail=True)
+
+
 def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, record_queue=None) -> None:
     """The child process: build the session, then step, apply commands and publish until told to stop."""
     channel = LatestValue(channel_name, create=False)
@@ -211,40 +270,9 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
     recorder = _LoopRecorder(record_queue, spec, session) if record_queue is not None else None
     if recorder is not None and spec.record_path:
         session.recording = recorder.start(spec.record_path)
-    seq = 0
-    last_id = 0
-    last_publish = last_detail = 0.0
-    publish_cost = {False: 0.0, True: 0.0}  # s, by detail: the recent cost, decaying, raised at once by a slower one
-    min_publish, min_detail = 1.0 / spec.publish_hz, 1.0 / min(spec.detail_hz, spec.publish_hz)
-
-    def publish(detail: bool = True) -> None:
-        nonlocal seq, last_publish, last_detail
-        t0 = time.perf_counter()
-        seq += 1
-        snap: Snapshot = session.snapshot(detail=detail)
-        snap.timing = pacer.timing(1.0 / session.settings.dt)
-        snap.timing.priority = priority
-        snap.seq, snap.wall_time, snap.last_command_id = seq, time.time(), last_id
-        channel.write(snap)
-        last_publish = time.perf_counter()
-        if detail:
-            last_detail = last_publish
-        publish_cost[detail] = max(last_publish - t0, 0.95 * publish_cost[detail])
-
-    def publish_after_step(now: float) -> None:
-        """A snapshot that is due and fits in what is left of this period, or is overdue; a detailed one when the
-        stepping stopped."""
-        if not session.wants_step():
-            publish(True)
-            return
-        left = pacer.due - now
-        for detail, last, every in ((True, last_detail, min_detail), (False, last_publish, min_publish)):
-            if now - last >= every and (left > publish_cost[detail] or now - last > 4 * every):
-                publish(detail)
-                return
-
+    publisher = _Publisher(session, pacer, channel, priority, spec.publish_hz, spec.detail_hz)
     gc.freeze()  # the session's objects leave the collector's generations: no long collection pauses the loop
-    publish()
+    publisher.now()
     replies.put(cmd.Reply(STARTUP_ID, True, f"{session.robot.config.name} ready"))
     was_stepping = False
     parent = os.getppid()
@@ -261,7 +289,7 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
                 env = None
             answers = []
             while env is not None:
-                last_id = env.id
+                publisher.last_id = env.id
                 steps_before = session.steps
                 answers.append(_apply(session, pacer, env, recorder))
                 if recorder is not None:
@@ -271,7 +299,7 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
                 except queue.Empty:
                     env = None
             if answers:  # published before answering: a reply means the snapshot already shows its effect
-                publish()
+                publisher.now()
                 for answer in answers:
                     replies.put(answer)
             if not session.wants_step():
@@ -295,7 +323,7 @@ def _loop_main(spec: LoopSpec, commands, replies, channel_name: str, stop, recor
                 session.run_state = "paused"
                 session.message = f"step failed, paused: {type(e).__name__}: {e}"
                 was_stepping = False
-            publish_after_step(time.perf_counter())
+            publisher.after_step(time.perf_counter())
             pacer.finished_step(now)
     finally:
         if recorder is not None and recorder.path:
