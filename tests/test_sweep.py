@@ -326,7 +326,22 @@ def test_ctrl_c_keeps_results_exits_130_and_leaves_a_joined_cluster_running(ray_
     assert p.returncode == 130, err
     done = done_records(out)
     assert 2 <= len(done) < VARIANTS and len(read_table(out)) == len(done)
-    assert ray_cluster["nodes"][0].proc.poll() is None  # not a Ray the sweep started: left running
+    head = ray_cluster["nodes"][0]
+    assert head.proc.poll() is None  # not a Ray the sweep started: left running
+    wait_for(lambda: not running_tasks(head.proc.pid), 60, "the cancelled tasks to end")
+
+
+def running_tasks(sid: int) -> list[int]:
+    """A node's worker processes busy with a sweep task (Ray names them after the task)."""
+    pids = []
+    for pid in cluster.session_pids(sid):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                if f.read().startswith(b"ray::sweep_variant"):
+                    pids.append(pid)
+        except OSError:
+            pass
+    return pids
 
 
 def test_resume_after_a_sigkilled_driver_gives_the_uninterrupted_results(ray_cluster, cluster_sweep, tmp_path):

@@ -68,6 +68,14 @@ def cmd_sweep(args) -> int:
         for v in sweep.variants[:DRY_RUN_IDS]:
             print(f"  {v.id}  {' '.join(v.overrides)}")
         return 0
+    try:
+        return _sweep(sweep, args)
+    except KeyboardInterrupt:  # outside the run (while tables or plots are written): the next run rebuilds them
+        print("orbit-teleop: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _sweep(sweep, args) -> int:
     from app.record.metadata import git_revision
 
     out = Path(args.out)

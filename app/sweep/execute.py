@@ -6,7 +6,10 @@ Tasks are retried by Ray when their worker or node dies (`RETRIES`); a variant w
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -73,14 +76,14 @@ def make_remote(keep_trajectories: bool):
 
 def run_variants(variants: list[Variant], out: Path, version: str, max_in_flight: int, keep_trajectories: bool,
                  progress: Progress, on_result: Callable[[dict, dict], None] | None = None) -> None:
-    """Runs `variants`, writes each record as it completes; KeyboardInterrupt cancels what is in flight."""
+    """Runs `variants`, writes each record as it completes; Ctrl-C stops the loop (KeyboardInterrupt after it)."""
     import ray
 
     remote = make_remote(keep_trajectories)
     queue = list(reversed(variants))
     pending: dict = {}
-    try:
-        while queue or pending:
+    with interrupt_flag() as interrupted:
+        while (queue or pending) and not interrupted.is_set():
             while queue and len(pending) < max_in_flight:
                 v = queue.pop()
                 pending[remote.remote(v.scenario)] = v
@@ -100,8 +103,29 @@ def run_variants(variants: list[Variant], out: Path, version: str, max_in_flight
                 if on_result is not None:
                     on_result(record, outcome)
             progress.show()
-    except KeyboardInterrupt:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        raise
+    if interrupted.is_set():
+        progress.show(final=True)
+        raise KeyboardInterrupt
     progress.show(final=True)
+
+
+@contextlib.contextmanager
+def interrupt_flag():
+    """Ctrl-C sets a flag that the gather loop reads between two waits, instead of raising inside Ray's calls
+    (a KeyboardInterrupt there, or a `ray.cancel` racing a task's completion, aborts Ray 2.61's driver on a
+    RAY_CHECK). The tasks in flight end with the driver's job (`ray.shutdown`). A second Ctrl-C raises."""
+    flag = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handler(signum, frame):
+        if flag.is_set():
+            raise KeyboardInterrupt
+        flag.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
