@@ -175,3 +175,4 @@ def test_bench_json_has_the_figures_the_readme_quotes(tmp_path):
     assert report["vs_step_over_placo_orientation_step"] == pytest.approx(
         report["vs_step_ms_median"] / report["placo_orientation_step_ms_median"])
     assert 0 < report["solver_share"]["orientation"] < 1
+    assert report["headless_real_time_factor"] > 1.0  # a 20 s g1_yaw_90 run through the runner, faster than real time
