@@ -2,8 +2,10 @@
 
 `headless_real_time_factor`: simulated over wall-clock seconds of a 20 s `g1_yaw_90` run through the runner,
 metrics included, start-up (loading the robot, building the runner) excluded; the measure of `bench --dynamics`'
-kinematic factor. `python -m app.runner.speed [--set KEY=VALUE ...]` prints the factor and where a step's time
-goes, by part (perf_counter around each call of the run loop).
+kinematic factor. `python -m app.runner.speed [--set KEY=VALUE ...] [--python-sim]` prints the factor and where a
+step's time goes, by part (perf_counter around each call of the run loop); `--python-sim` runs the simulation step
+and the bookkeeping on their Python references whatever the controller's core (the runner before they were
+compiled).
 """
 
 from __future__ import annotations
@@ -47,10 +49,16 @@ def _timed(obj, name: str, label: str, acc: dict[str, float]) -> None:
     setattr(obj, name, timed)
 
 
-def headless_breakdown(robot: str = "g1", seconds: float = 20.0, overrides: list[str] | None = None) -> dict:
+def headless_breakdown(robot: str = "g1", seconds: float = 20.0, overrides: list[str] | None = None,
+                       python_sim: bool = False) -> dict:
     """The factor and the ms per step of each part: the controller, the simulation step, the integrated momentum,
     the bookkeeping (turn, CoM drift, all-pairs distance), the errors, and the rest of the loop."""
     runner = _runner(robot, seconds, overrides or [])
+    if python_sim:
+        from app.runner.metrics import RunBookkeeping
+        from app.sim.kinematic import KinematicSimulation
+
+        runner.sim, runner.book = KinematicSimulation(runner.robot), RunBookkeeping(runner.robot, runner.all_pairs)
     acc: dict[str, float] = {}
     _timed(runner.controller, "step", "controller", acc)
     _timed(runner.sim, "step", "sim_step", acc)
@@ -63,8 +71,8 @@ def headless_breakdown(robot: str = "g1", seconds: float = 20.0, overrides: list
     wall = time.perf_counter() - t0
     parts = {k: 1e3 * v / steps for k, v in acc.items()}
     parts["rest_of_loop"] = 1e3 * wall / steps - sum(parts.values())
-    return {"core": runner.core, "steps": steps, "real_time_factor": seconds / wall,
-            "step_ms": 1e3 * wall / steps, "parts_ms": parts,
+    return {"core": runner.core, "sim_and_bookkeeping": "python" if python_sim else runner.core, "steps": steps,
+            "real_time_factor": seconds / wall, "step_ms": 1e3 * wall / steps, "parts_ms": parts,
             "real_time_factor_without_controller": seconds / (wall - acc["controller"])}
 
 
@@ -73,8 +81,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--robot", default="g1")
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--python-sim", action="store_true", help="the simulation step and bookkeeping in Python")
     args = p.parse_args(argv)
-    print(json.dumps(headless_breakdown(args.robot, args.seconds, args.set), indent=2))
+    print(json.dumps(headless_breakdown(args.robot, args.seconds, args.set, args.python_sim), indent=2))
 
 
 if __name__ == "__main__":
