@@ -175,7 +175,7 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
         xi=t.float("xi", defaults.xi, positive=True, maximum=1.0),
         brake_fraction=t.float("brake_fraction", defaults.brake_fraction, positive=True, maximum=1.0),
         solver=t.str("solver", defaults.solver),  # checked against the installed back-ends when the controller is built
-        core=t.str("core", defaults.core, choices=CORES),  # the hierarchy's step: compiled (C++) or the Python reference
+        core=t.str("core", defaults.core, choices=CORES),  # the hierarchy's step: compiled (C++) or Python
     )
     if settings.d_activation <= settings.d_s:
         raise t.error("d_activation", f"must be larger than d_s = {settings.d_s}")
