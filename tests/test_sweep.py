@@ -152,6 +152,14 @@ def test_bad_sweeps_exit_2_naming_the_key(tmp_path, capsys, body, base, named):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize(("option", "value"), [("--address", "nohost"), ("--address", "host:99999"),
+                                               ("--workers", "0")])
+def test_bad_options_exit_2_before_anything_is_written(tmp_path, capsys, option, value):
+    path = write_sweep(tmp_path, SWEEP_30)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), option, value]) == 2
+    assert f"{option}:" in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
 def test_node_versions_must_match():
     cluster.check_versions({"a" * 56: "0.1.0+x", "b" * 56: "0.1.0+x"}, "0.1.0+x")
     with pytest.raises(Exception, match="--address: every node must run") as e:
@@ -275,6 +283,7 @@ def test_cluster_sweep_completes_with_every_variant_once(cluster_sweep):
     assert sorted(r["id"] for r in rows) == sorted(ids) and len(rows) == VARIANTS
     assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows if r["status"] != "ok"]
     assert cluster_sweep["killed_after"] < VARIANTS
+    assert f"{VARIANTS}/{VARIANTS} | ok {VARIANTS} | failed 0" in cluster_sweep["err"] and "ETA" in cluster_sweep["err"]
     records = done_records(out)
     assert {r["worker"]["session"] for r in records} >= {cluster_sweep["node2"]}
     with open(out / "results.csv") as f:

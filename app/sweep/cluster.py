@@ -36,6 +36,14 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def node_ip() -> str:
+    """The address Ray registers this machine's node under (joining through 127.0.0.1 instead cost seconds of
+    retries in ray.init)."""
+    from ray._private.services import get_node_ip_address
+
+    return get_node_ip_address()
+
+
 def ray_executable() -> str:
     """The `ray` script next to this Python (the venv's), so nodes run the same installation."""
     path = Path(sys.executable).with_name("ray")
@@ -121,7 +129,7 @@ class LocalRay:
         supervisor = subprocess.Popen(
             [sys.executable, "-m", "app.sweep.supervisor", str(os.getpid()), temp_dir, *cmd],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, text=True, start_new_session=True)
-        local = cls(f"127.0.0.1:{port}", supervisor, temp_dir)
+        local = cls(f"{node_ip()}:{port}", supervisor, temp_dir)
         try:
             line = _read_line(supervisor, START_TIMEOUT_S)
         except BaseException:  # Ctrl-C while Ray starts
@@ -153,17 +161,25 @@ def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
     return proc.stdout.readline()
 
 
+def parse_address(address: str) -> tuple[str, int] | None:
+    """`auto` (None) or `HOST:PORT`; anything else is a ConfigError naming --address."""
+    if address == "auto":
+        return None
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or not host or not 0 < int(port) < 65536:
+        raise ConfigError("--address", f"expected auto or HOST:PORT, got {address!r}")
+    return host, int(port)
+
+
 def check_address(address: str) -> None:
     """A `HOST:PORT` that accepts a connection within `ADDRESS_TIMEOUT_S`, or a ConfigError naming --address."""
     if address == "auto":
         return
-    host, sep, port = address.rpartition(":")
-    if not sep or not port.isdigit() or not host:
-        raise ConfigError("--address", f"expected auto or HOST:PORT, got {address!r}")
+    host, port = parse_address(address)
     deadline = time.monotonic() + ADDRESS_TIMEOUT_S
     while True:
         try:
-            with socket.create_connection((host, int(port)), timeout=max(0.1, deadline - time.monotonic())):
+            with socket.create_connection((host, port), timeout=max(0.1, deadline - time.monotonic())):
                 return
         except OSError as e:
             if time.monotonic() >= deadline:

@@ -61,6 +61,10 @@ def start_ray(address: str | None, workers: int | None):
 def cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise ConfigError("--workers", f"at least 1, got {args.workers}")
+    if args.address is not None:
+        from app.sweep.cluster import parse_address
+
+        parse_address(args.address)
     sweep = load_sweep(args.sweep)
     check_setups(sweep)
     if args.dry_run:

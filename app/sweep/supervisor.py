@@ -52,7 +52,7 @@ def main(argv: list[str]) -> int:
             except OSError:
                 break
     finally:
-        kill_session(head.pid)
+        kill_session(head.pid, grace_s=1.0)  # nothing to save: the driver has its results
         head.wait()
         remove_dir(temp_dir)
     return 0
