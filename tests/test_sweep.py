@@ -143,6 +143,8 @@ def test_dry_run_validates_prints_ids_and_writes_nothing(tmp_path, capsys):
     ('[targets]\nsampler = "axis_grid"\naxes = 4\nangles_deg = [90.0, 400.0]\n', BASE, "targets.angles_deg[1]"),
     ('[targets]\nsampler = "so3"\ncount = 3\n', VS_BASE, "targets"),
     ('[vary]\nsolver = ["daqp", "no-such-solver"]\n', BASE, "vary.solver[1]"),
+    ("[vary]\nd_s = [0.02, 0.03]\nk_orientation = [2.0, 2.0]\n", BASE, "vary.k_orientation[1]"),
+    ("[set]\nd_s = 0.02\n[vary]\nd_s = [0.03]\n", BASE, "vary.d_s"),
 ])
 def test_bad_sweeps_exit_2_naming_the_key(tmp_path, capsys, body, base, named):
     path = write_sweep(tmp_path, body, base)

@@ -136,10 +136,14 @@ def parse_targets(t: Table) -> list[list[float]]:
     sampler = t.str("sampler", choices=SAMPLERS)
     if sampler == "so3":
         count = t.int("count", minimum=1)
+        if count > MAX_VARIANTS:
+            raise t.error("count", f"at most {MAX_VARIANTS}, got {count}")
         seed = t.int("seed", 0, minimum=0)
         targets = so3_targets(count, seed)
     else:
         axes = t.int("axes", minimum=1)
+        if axes > MAX_VARIANTS:
+            raise t.error("axes", f"at most {MAX_VARIANTS}, got {axes}")
         angles = t.vector("angles_deg")
         if len(angles) == 0:
             raise t.error("angles_deg", "empty: the product of the sweep would be empty")
@@ -205,7 +209,7 @@ def load_sweep(path: str | Path) -> Sweep:
     base_data = read_toml(base)
     fixed_overrides = [override(k, v, f"set.{k}", source) for k, v in fixed]
     variants: list[Variant] = []
-    seen: dict[str, str] = {}
+    seen: dict[str, tuple[int, ...]] = {}
     for combo in itertools.product(*(range(len(f.values)) for f in factors)):
         labels = {k: f"set.{k}" for k, _ in fixed}
         overrides = list(fixed_overrides)
@@ -225,10 +229,12 @@ def load_sweep(path: str | Path) -> Sweep:
         except ConfigError as e:
             raise _relabel(e, labels, source) from None
         vid = variant_id(scenario)
-        where = ", ".join(labels[f.key] for f in factors) or "the base"
         if vid in seen:
-            raise ConfigError(where.split(", ")[-1], f"the same scenario as {seen[vid]} (id {vid})", source)
-        seen[vid] = where
+            first = seen[vid]
+            i = next(k for k, (a, b) in enumerate(zip(first, combo, strict=True)) if a != b)
+            raise ConfigError(factors[i].labels[combo[i]], f"gives the same scenario (id {vid}) as "
+                                                           f"{factors[i].labels[first[i]]}", source)
+        seen[vid] = combo
         variants.append(Variant(vid, tuple(overrides), vary, scenario, labels))
     vary_keys = tuple(f.key for f in factors if f.key != TARGET_KEY or targets is None)
     return Sweep(path, path.read_text(encoding="utf-8"), base, vary_keys, targets is not None, tuple(variants))
