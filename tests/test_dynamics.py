@@ -434,3 +434,11 @@ def test_a_diverging_simulation_is_an_error_not_a_silent_reset(g1):
     with pytest.raises(RuntimeError, match="diverged"):
         for _ in range(50):
             q, _ = sim.step(q, v, 0.01)
+
+
+def test_the_core_key_reaches_the_kinematic_prediction(g1):
+    from app.sim.factory import make_simulation
+    from app.sim.kinematic import CompiledKinematicSimulation
+
+    assert isinstance(make_simulation("dynamic", g1, 1e-3, "compiled").prediction, CompiledKinematicSimulation)
+    assert not isinstance(make_simulation("dynamic", g1, 1e-3, "python").prediction, CompiledKinematicSimulation)

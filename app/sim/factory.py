@@ -15,11 +15,12 @@ FEATURE_LABELS = {"projected": "Projected", "rendered": "Rendered"}
 
 
 def make_simulation(kind: str, robot: RobotModel, physics_dt: float = 1e-3, core: str = "compiled"):
-    """`core`: the kinematic simulation's base solve in C++ ("compiled") or its Python reference ("python")."""
+    """`core`: the kinematic simulation's base solve in C++ ("compiled") or its Python reference ("python"), also
+    for the dynamic simulation's kinematic prediction."""
     if kind == "dynamic":
         from app.sim.dynamic import DynamicSimulation
 
-        return DynamicSimulation(robot, physics_dt)
+        return DynamicSimulation(robot, physics_dt, core)
     return make_kinematic_simulation(robot, core)
 
 
