@@ -442,3 +442,19 @@ def test_the_core_key_reaches_the_kinematic_prediction(g1):
 
     assert isinstance(make_simulation("dynamic", g1, 1e-3, "compiled").prediction, CompiledKinematicSimulation)
     assert not isinstance(make_simulation("dynamic", g1, 1e-3, "python").prediction, CompiledKinematicSimulation)
+
+
+def test_bench_dynamics_says_where_a_control_period_goes():
+    """`bench --dynamics`' parts of a dynamic run (no speed bound here: the figures are the benchmark's)."""
+    from app.bench_dynamics import _machine, _physics_step_floor, _real_time_factor
+
+    run = _real_time_factor(SCENARIOS / "g1_yaw_90.toml", ["duration_s=0.5", 'sim="dynamic"'])
+    parts = run["sim_ms_per_period"]
+    assert set(parts) == {"prediction", "servo", "physics"}
+    assert all(v > 0.0 for v in parts.values())
+    assert sum(parts.values()) + run["control_and_rest_ms_per_period"] == pytest.approx(run["wall_s"] / 50 * 1e3)
+    assert "sim_ms_per_period" not in _real_time_factor(SCENARIOS / "g1_yaw_90.toml", ["duration_s=0.1"])
+    floor = _physics_step_floor("g1", steps=200)
+    assert floor["physics_dt"] == 1e-3 and 0.0 < floor["mj_step_us_min"] <= floor["mj_step_us_median"]
+    machine = _machine()
+    assert machine["cores"] >= 1 and isinstance(machine["cpu"], str)
