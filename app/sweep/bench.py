@@ -1,9 +1,9 @@
 """`orbit-teleop bench --sweep`: how a sweep scales on Ray with 1 and 2 workers, and what Ray costs per variant.
 
-One local instance with 2 CPUs; a warm-up task per worker first (worker start and robot load excluded), then
-the same 20 variants with 1 task in flight and with 2, each timed from the first submit to the last result.
-Ray's overhead is the serial run's wall time beyond the variants' own run time (measured inside the tasks),
-over that run time.
+A local instance with 1 CPU, then one with 2; on each, a warm-up variant per worker first (worker start and
+robot load excluded), then the same 20 variants, queued as a sweep queues them, timed from the first submit to
+the last result. Ray's overhead is the 1-worker run's wall time beyond the variants' own run time (measured
+inside the tasks), over that run time.
 """
 
 from __future__ import annotations
@@ -31,41 +31,48 @@ def bench_sweep_file(directory: Path) -> Path:
     return path
 
 
-def run_sweep_benchmark() -> dict:
+def timed_run(variants, out: Path, version: str, workers: int) -> dict:
+    """Warm-up and timed run on a fresh local instance with `workers` CPUs."""
     import ray
 
-    from app.sweep.command import start_ray
+    from app.sweep.command import in_flight, start_ray
 
+    local = start_ray(None, workers)
+    try:
+        warm: list[dict] = []
+        run_variants(variants[:workers], out / "warmup", version, workers, False, Progress(workers, quiet=True),
+                     on_result=lambda record, outcome: warm.append(outcome))
+        done: list[dict] = []
+        t0 = time.perf_counter()
+        run_variants(variants, out / "timed", version, in_flight(None, None, workers), False,
+                     Progress(len(variants), quiet=True), on_result=lambda record, outcome: done.append(outcome))
+        wall = time.perf_counter() - t0
+    finally:
+        ray.shutdown()
+        local.stop()
+    warmed = {o["worker"]["pid"] for o in warm}
+    return {"wall_s": wall, "run_s": sum(o.get("run_s", 0.0) for o in done),
+            "cold_workers": len({o["worker"]["pid"] for o in done} - warmed)}
+
+
+def run_sweep_benchmark() -> dict:
     with tempfile.TemporaryDirectory(prefix="orbit-bench-sweep-") as tmp:
         tmp = Path(tmp)
-        sweep = load_sweep(bench_sweep_file(tmp))
-        variants = list(sweep.variants)
+        variants = list(load_sweep(bench_sweep_file(tmp)).variants)
         version = code_version()
-        local = start_ray(None, 2)
-        try:
-            run_variants(variants[:2], tmp / "warmup", version, 2, False, Progress(2, quiet=True))
-            timings = {}
-            for workers in (1, 2):
-                run_s: list[float] = []
-                t0 = time.perf_counter()
-                run_variants(variants, tmp / f"w{workers}", version, workers, False,
-                             Progress(len(variants), quiet=True),
-                             on_result=lambda record, outcome, acc=run_s: acc.append(outcome.get("run_s", 0.0)))
-                timings[workers] = (time.perf_counter() - t0, sum(run_s))
-        finally:
-            ray.shutdown()
-            local.stop()
-    (wall1, work1), (wall2, work2) = timings[1], timings[2]
+        one = timed_run(variants, tmp / "w1", version, 1)
+        two = timed_run(variants, tmp / "w2", version, 2)
     return {
         "variants": VARIANTS,
         "duration_s": DURATION_S,
-        "wall_1_worker_s": wall1,
-        "wall_2_workers_s": wall2,
-        "variant_run_s_mean_1_worker": work1 / VARIANTS,
-        "variant_run_s_mean_2_workers": work2 / VARIANTS,
-        "sweep_speedup_2_workers": wall1 / wall2,
-        "ray_overhead_fraction": (wall1 - work1) / work1,
-        "ray_overhead_per_variant_ms": 1e3 * (wall1 - work1) / VARIANTS,
+        "wall_1_worker_s": one["wall_s"],
+        "wall_2_workers_s": two["wall_s"],
+        "variant_run_s_mean_1_worker": one["run_s"] / VARIANTS,
+        "variant_run_s_mean_2_workers": two["run_s"] / VARIANTS,
+        "sweep_speedup_2_workers": one["wall_s"] / two["wall_s"],
+        "ray_overhead_fraction": (one["wall_s"] - one["run_s"]) / one["run_s"],
+        "ray_overhead_per_variant_ms": 1e3 * (one["wall_s"] - one["run_s"]) / VARIANTS,
+        "workers_started_after_warm_up": one["cold_workers"] + two["cold_workers"],
         "load_average_1min": os.getloadavg()[0],
         "cpus": os.cpu_count(),
     }

@@ -28,6 +28,7 @@ PORT_OPTIONS = ("node-manager-port", "object-manager-port", "dashboard-agent-lis
                 "metrics-export-port", "runtime-env-agent-port")
 HEAD_PORT_OPTIONS = ("dashboard-port",)
 TOKEN_ENV = "RAY_AUTH_TOKEN_PATH"
+TOKEN_VALUE_ENV = "RAY_AUTH_TOKEN"  # read before RAY_AUTH_TOKEN_PATH; the user's ~/.ray is left alone
 
 
 def free_port() -> int:
@@ -102,7 +103,7 @@ def _zombie(pid: int) -> bool:
 
 
 def make_token(directory: str) -> str:
-    """A token of this instance's own, for Ray's token authentication (the user's ~/.ray is left alone)."""
+    """A token file for a cluster of one's own (Ray's token authentication), for RAY_AUTH_TOKEN_PATH."""
     path = os.path.join(directory, "auth_token")
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(fd, "w") as f:
@@ -121,9 +122,9 @@ class LocalRay:
     @classmethod
     def start(cls, num_cpus: int) -> LocalRay:
         temp_dir = tempfile.mkdtemp(prefix="orbit-sweep-ray-")
-        env = dict(os.environ)
-        env[TOKEN_ENV] = make_token(temp_dir)
-        os.environ[TOKEN_ENV] = env[TOKEN_ENV]  # this driver's ray.init reads it
+        # Ray reads a process's token once: a second instance in the same process must have the same one.
+        os.environ.setdefault(TOKEN_VALUE_ENV, secrets.token_hex(32))
+        env = {k: v for k, v in os.environ.items() if k != TOKEN_ENV}
         port = free_port()
         cmd = node_command(os.path.join(temp_dir, "ray"), num_cpus, head_port=port)
         supervisor = subprocess.Popen(

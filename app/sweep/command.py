@@ -22,6 +22,7 @@ from app.sweep.results import (
 from app.sweep.spec import check_setups, load_sweep
 
 EXIT_INTERRUPTED = 130
+QUEUE_PER_CPU = 2
 DRY_RUN_IDS = 10
 
 
@@ -56,6 +57,14 @@ def start_ray(address: str | None, workers: int | None):
         ray.shutdown()
         raise ConfigError("--address", f"the cluster at {address} has no CPUs")
     return None
+
+
+def in_flight(address: str | None, workers: int | None, cpus: int) -> int:
+    """Tasks in flight: `--workers` with `--address` (the issue's cap); else two per CPU, so that each worker
+    has its next variant queued at Ray and never waits for the driver's round trip."""
+    if address is not None and workers:
+        return workers
+    return QUEUE_PER_CPU * cpus
 
 
 def cmd_sweep(args) -> int:
@@ -126,7 +135,7 @@ def _run_on_ray(sweep, out: Path, args) -> bool:
         check_versions(node_versions(), version, "--address" if args.address else "sweep")
         write_sweep_json(out, sweep, version, git_revision())
         todo = [v for v in sweep.variants if not is_done(read_run(out, v.id), version)]
-        cap = args.workers if args.workers else int(ray.cluster_resources().get("CPU", 1))
+        cap = in_flight(args.address, args.workers, int(ray.cluster_resources().get("CPU", 1)))
         run_variants(todo, out, version, cap, args.keep_trajectories, Progress(len(todo)))
     except KeyboardInterrupt:
         return True

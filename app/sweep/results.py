@@ -30,7 +30,8 @@ def runs_dir(out: Path) -> Path:
 
 def write_run(out: Path, record: dict[str, Any], trajectory: bytes | None = None) -> None:
     """`runs/<id>/` appears whole or not at all: built in a staging directory, then renamed into place (an
-    earlier record of the same id, a failed one, is moved aside first and removed after)."""
+    earlier record of the same id, a failed one, is moved aside first and removed after). No fsync: a killed
+    driver loses nothing the kernel holds; after a power cut an unreadable record just runs again."""
     runs = runs_dir(out)
     runs.mkdir(parents=True, exist_ok=True)
     final = runs / record["id"]
@@ -39,8 +40,6 @@ def write_run(out: Path, record: dict[str, Any], trajectory: bytes | None = None
         with open(staging / RESULT, "w") as f:
             json.dump(record, f, indent=1)
             f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
         if trajectory is not None:
             (staging / "trajectory.npz").write_bytes(trajectory)
         old = None
