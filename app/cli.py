@@ -54,7 +54,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.compare_dynamics:
         from app.runner.compare import compare_dynamics
 
-        result.summary.update(compare_dynamics(runner.robot, result.q, result.v, scenario.dt, scenario.physics_dt))
+        result.summary.update(compare_dynamics(runner.robot, result.q, result.v, scenario.dt, scenario.physics_dt,
+                                                     scenario.core))
     try:
         write_outputs(result, Path(args.out))
     except OSError as e:

@@ -16,9 +16,11 @@ from app.model.robot_model import RobotModel
 from app.sim.dynamic import DynamicSimulation
 
 
-def compare_dynamics(robot: RobotModel, q: np.ndarray, v: np.ndarray, dt: float, physics_dt: float = 1e-3) -> dict:
-    """`q`, `v`: a kinematic run's states (T x nq, T x nv; `v[k + 1]` the command of step k)."""
-    sim = DynamicSimulation(robot, physics_dt)
+def compare_dynamics(robot: RobotModel, q: np.ndarray, v: np.ndarray, dt: float, physics_dt: float = 1e-3,
+                     core: str = "compiled") -> dict:
+    """`q`, `v`: a kinematic run's states (T x nq, T x nv; `v[k + 1]` the command of step k); `core`: the run's,
+    for the dynamic simulation's kinematic prediction."""
+    sim = DynamicSimulation(robot, physics_dt, core)
     sim.reset(q[0])
     h0 = sim.momentum()
     drift = np.zeros(2)
