@@ -24,7 +24,7 @@ from playwright.sync_api import expect
 from app.model.frames import rotation_from_wxyz
 from app.server import commands as cmd
 from app.server.loop import LoopSpec
-from app.tools.browser import NoBrowser, chromium_path, launch, processes_marked
+from app.tools.browser import NoBrowser, chromium_path, chromium_profiles, launch, processes_marked
 from app.ui.world_view import free_port
 
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts" / "browser"
@@ -37,14 +37,14 @@ RESIDENT = ("multiprocessing.resource_tracker",)
 
 
 @pytest.fixture(scope="module", autouse=True)
-def nothing_left_running():
+def own_processes():
     """Set up first, torn down last: once the module's fixtures are gone, no process it started may remain.
-    Its processes are those that inherited MARKER, which is set only while the module runs."""
-    value = f"{os.getpid()}-{time.monotonic_ns()}"
+    Its processes inherit MARKER (set only while the module runs), or, Chromium's, carry a profile in `also`."""
+    own = {"value": f"{os.getpid()}-{time.monotonic_ns()}", "also": ()}
     saved = os.environ.get(MARKER)
-    os.environ[MARKER] = value
+    os.environ[MARKER] = own["value"]
     try:
-        yield
+        yield own
     finally:
         if saved is None:
             del os.environ[MARKER]
@@ -52,7 +52,7 @@ def nothing_left_running():
             os.environ[MARKER] = saved
 
     def left():
-        return {pid: line for pid, line in processes_marked(MARKER, value).items()
+        return {pid: line for pid, line in processes_marked(MARKER, own["value"], own["also"]).items()
                 if pid != os.getpid() and not any(r in line for r in RESIDENT)}
 
     try:
@@ -62,7 +62,7 @@ def nothing_left_running():
 
 
 @pytest.fixture(scope="module")
-def browser():
+def browser(own_processes):
     from playwright.sync_api import sync_playwright
 
     try:
@@ -72,6 +72,8 @@ def browser():
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     with sync_playwright() as p:
         b = launch(p)
+        own_processes["also"] = chromium_profiles(processes_marked(MARKER, own_processes["value"]).values())
+        assert own_processes["also"], "Chromium's profile is not on its command line: its renderers would go unseen"
         yield b
         b.close()
 

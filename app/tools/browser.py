@@ -25,22 +25,26 @@ def chromium_path() -> str:
     return path
 
 
-def processes_marked(name: str, value: str) -> dict[int, str]:
-    """Every live process whose environment holds `name=value`, by pid: its command line. A test sets a variable
-    of its own while it runs; whatever it starts (a loop process, Playwright's driver, Chromium and its renderers)
-    inherits it, so what it leaves running is found even after its parent has gone."""
+def processes_marked(name: str, value: str, also: tuple[str, ...] = ()) -> dict[int, str]:
+    """Every live process whose environment holds `name=value`, or whose command line holds one of `also`, by pid:
+    its command line. A test sets a variable of its own while it runs; what it starts (a loop process, Playwright's
+    driver, Chromium) inherits it, and so is found even after its parent has gone. Chromium's zygotes, GPU process
+    and renderers start with an environment of their own: they carry their browser's profile (`chromium_profiles`)."""
     entry = f"{name}={value}".encode()
     out: dict[int, str] = {}
-    for environ in Path("/proc").glob("[0-9]*/environ"):
+    for proc in Path("/proc").glob("[0-9]*"):
         try:
-            if entry not in environ.read_bytes().split(b"\0"):
-                continue
-            line = (environ.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:  # exited meanwhile, or not ours to read
+            line = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+            if line and (any(a in line for a in also) or entry in (proc / "environ").read_bytes().split(b"\0")):
+                out[int(proc.name)] = line  # (an exited process waiting for its parent has no command line)
+        except (OSError, ValueError):  # exited meanwhile, or not ours to read
             continue
-        if line:  # an exited process waiting for its parent to read its status has no command line
-            out[int(environ.parent.name)] = line.strip()
     return out
+
+
+def chromium_profiles(lines) -> tuple[str, ...]:
+    """The `--user-data-dir=` arguments in these command lines: each Chromium process carries its browser's."""
+    return tuple(sorted({arg for line in lines for arg in line.split() if arg.startswith("--user-data-dir=")}))
 
 
 def launch(playwright):
