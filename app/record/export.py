@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.figures import save_figure
 from app.record.mcap_file import Recording
 
 SERIES = ("t", "orientation_error_deg", "feature_error", "momentum_norm", "momentum_residual", "min_distance_mm",
@@ -67,12 +68,7 @@ def write_plots(rec: Recording, out: Path, robot, d_s: float) -> list[Path]:
     written = []
 
     def save(fig, name: str) -> None:
-        fig.tight_layout()
-        for ext in ("png", "svg"):
-            p = out / f"{name}.{ext}"
-            fig.savefig(p, dpi=130)
-            written.append(p)
-        plt.close(fig)
+        written.extend(save_figure(fig, out, name))
 
     vs = ts["mode"] == "visual_servoing"
     if vs.any():  # an error plot only for a mode the recording was in: an empty plot reads as a perfect error

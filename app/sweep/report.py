@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from app.figures import save_figure
 from app.sweep.results import finite, read_sweep_json
 from app.sweep.spec import target_rotation
 
@@ -81,12 +82,7 @@ def write_plots(out: Path, rows: list[dict], vary_keys: list[str]) -> list[Path]
     written: list[Path] = []
 
     def save(fig, name: str) -> None:
-        fig.tight_layout()
-        for ext in ("png", "svg"):
-            p = plots / f"{name}.{ext}"
-            fig.savefig(p, dpi=130)
-            written.append(p)
-        plt.close(fig)
+        written.extend(save_figure(fig, plots, name))
 
     ok = [r for r in rows if r["status"] == "ok"]
     targeted = [r for r in ok if r.get("rotation_angle_deg") is not None]
