@@ -26,6 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from app.control.controller import HierarchicalController
+from app.control.kinematics import base_velocity_from_momentum
 from app.gaits.loop import Gait
 
 
@@ -78,6 +79,7 @@ class ReorientingController(HierarchicalController):
         self.rs = reorient or ReorientSettings()
         self._waypoints: list[np.ndarray] = []
         self._goal = np.array(self.orientation.R_des, dtype=float)
+        self._plan_data = robot.model.createData()
         self._reset_plan()
 
     def _reset_plan(self) -> None:
@@ -181,7 +183,11 @@ class ReorientingController(HierarchicalController):
         return best
 
     def _start_cycle(self, q, R, goal) -> None:
-        choice = self._best_cycle(R, goal)
+        # Every loop starts at q_d: from a posture away from it (a stalled one-shot task), the way there turns the
+        # base too, and usually gives back what that task gained: plan from where the approach will leave it.
+        starting = self._gait is None or self._phi_dot == 0.0
+        far = float(np.max(np.abs(self.robot.q_d[7:] - q[7:]))) > 0.02
+        choice = self._best_cycle(self._after_approach(q) if starting and far else R, goal)
         if choice is None:
             self._finish(q)
             return
@@ -212,6 +218,20 @@ class ReorientingController(HierarchicalController):
         finishing = not waypoints and _angle(R_next, goal_next) <= self.rs.finish_angle
         follow = None if finishing else self._best_cycle(R_next, goal_next, full=bool(waypoints))
         self._last_cycle = follow is None or follow[0] is not g
+
+    def _after_approach(self, q: np.ndarray, steps: int = 20) -> np.ndarray:
+        """The base orientation after the joints move straight from `q` to `q_d` at zero momentum (midpoint rule
+        per substep, `v_b = -A_b^-1 A_j v_j`): what the approach to a loop's start does to the base."""
+        m, d = self.robot.model, self._plan_data
+        dq = np.zeros(self.robot.nv)
+        dq[6:] = (self.robot.q_d[7:] - q[7:]) / steps
+        q_k = q.copy()
+        for _ in range(steps):
+            dq[:6] = 0.0
+            mid = pin.integrate(m, q_k, 0.5 * dq)
+            dq[:6] = base_velocity_from_momentum(pin.computeCentroidalMap(m, d, mid), dq[6:])
+            q_k = pin.integrate(m, q_k, dq)
+        return pin.Quaternion(q_k[3:7]).matrix()
 
     def _finish(self, q) -> None:
         self.stroking = False
