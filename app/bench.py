@@ -112,8 +112,11 @@ def _lean_loop(runs: list[tuple[Path, list[str]]], steps: int, block: int = 100)
 
 
 def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | None = None, log=None,
-                  rounds: int = 4) -> dict:
-    """The shipped G1 yaw 90 and VS pan 25 + tilt 10 scenarios, run on `robot`, per back-end, then PlaCo."""
+                  rounds: int = 4, overrides: list[str] | None = None) -> dict:
+    """The shipped G1 yaw 90 and VS pan 25 + tilt 10 scenarios, run on `robot`, per back-end, then PlaCo.
+
+    `overrides` (`--set`) apply to every run first; each measurement then sets its own core, solver and
+    controller, which is what it compares."""
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     if steps < 1000:
         raise ConfigError("--steps", f"at least 1000 steps per measurement, got {steps}")
@@ -125,10 +128,10 @@ def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | No
     load_robot_config(robot)  # an unknown robot fails here, before anything runs
     orientation = SCENARIOS / "g1_yaw_90.toml"
     vs = SCENARIOS / "g1_vs_pan25_tilt10.toml"
-    on_robot = f'robot="{robot}"'
+    on_robot = [*(overrides or []), f'robot="{robot}"']
     per_backend: dict[str, dict] = {}
     for name in backends:  # the Python core, which runs every back-end: a comparison of back-ends alone
-        on_backend = [on_robot, f'solver="{name}"', 'core="python"']
+        on_backend = [*on_robot, f'solver="{name}"', 'core="python"']
         log(f"bench: {name}: orientation ...")
         o = _measure(orientation, steps, on_backend)
         log(f"bench: {name}: visual servoing ...")
@@ -136,23 +139,23 @@ def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | No
         per_backend[name] = {"orientation": o, "visual_servoing": v}
         log(f"bench: {name}: orientation {o['step_ms_median']:.3f} ms, VS {v['step_ms_median']:.3f} ms (median)")
     log("bench: PlaCo baseline, orientation ...")
-    placo = _measure(orientation, steps, [on_robot, 'controller="placo"'])
+    placo = _measure(orientation, steps, [*on_robot, 'controller="placo"'])
     log(f"bench: placo {placo['step_ms_median']:.3f} ms (median)")
 
     # Every step median of the report from the same rotating ABBA rounds: compiled and Python cores, orientation
     # and VS, and PlaCo, so that a machine slowing down for a while slows them all alike.
-    compiled = [on_robot, 'solver="daqp"', 'core="compiled"']
-    python = [on_robot, 'solver="daqp"', 'core="python"']
+    compiled = [*on_robot, 'solver="daqp"', 'core="compiled"']
+    python = [*on_robot, 'solver="daqp"', 'core="python"']
     runs = {"orientation": (orientation, compiled), "vs": (vs, compiled),
             "python_orientation": (orientation, python), "python_vs": (vs, python),
-            "placo_orientation": (orientation, [on_robot, 'controller="placo"'])}
+            "placo_orientation": (orientation, [*on_robot, 'controller="placo"'])}
     log(f"bench: {', '.join(runs)}: {rounds} rotating ABBA rounds ...")
     pooled = _rounds(runs, steps, rounds)
     med = {k: float(np.median(a["step_time_s"]) * 1e3) for k, a in pooled.items()}
     p99 = {k: float(np.percentile(a["step_time_s"], 99) * 1e3) for k, a in pooled.items()}
     log("bench: ABBA: " + ", ".join(f"{k} {m:.3f} ms" for k, m in med.items()) + " (median)")
     lean_ours, lean_theirs = (float(np.median(t) * 1e3) for t in _lean_loop(
-        [(orientation, compiled), (orientation, [on_robot, 'controller="placo"'])], steps))
+        [(orientation, compiled), (orientation, [*on_robot, 'controller="placo"'])], steps))
     log(f"bench: lean loop: compiled {lean_ours:.3f} ms, PlaCo {lean_theirs:.3f} ms (median)")
     modes = {"orientation": "orientation", "visual_servoing": "vs"}
     split = {mode: {p: _part_median(pooled[run], p) for p in PARTS} for mode, run in modes.items()}
@@ -186,7 +189,8 @@ def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | No
         "backends": per_backend,
         "placo": placo,
     }
-    report["headless_real_time_factor"] = headless_real_time_factor(robot)  # 20 s g1_yaw_90 via the runner
+    # a 20 s g1_yaw_90 through the runner, metrics included
+    report["headless_real_time_factor"] = headless_real_time_factor(robot, overrides=list(overrides or []))
     _print_table(report)
     return report
 

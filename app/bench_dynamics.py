@@ -93,18 +93,20 @@ def _physics_step_floor(robot_name: str, steps: int = 2000) -> dict:
             "mj_step_us_min": float(np.min(batches) * 1e6)}
 
 
-def run_dynamics_benchmark(seconds: float = 10.0, robot: str = "g1", frames: int = 200, log=None) -> dict:
+def run_dynamics_benchmark(seconds: float = 10.0, robot: str = "g1", frames: int = 200, log=None,
+                           overrides: list[str] | None = None) -> dict:
+    """`overrides` (`--set`) apply to every run, before what each run sets (its simulation and features)."""
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     orientation = SCENARIOS / f"{robot}_yaw_90.toml"
     vs = SCENARIOS / f"{robot}_vs_pan25_tilt10.toml"
-    d = f"duration_s={seconds}"
+    d = [*(overrides or []), f"duration_s={seconds}"]
     log("camera: rendering and detecting markers ...")
-    camera = _camera_rate(ScenarioRunner(load_scenario(vs, [d])), frames)
+    camera = _camera_rate(ScenarioRunner(load_scenario(vs, d)), frames)
     runs = []
-    for path, overrides in ((orientation, []), (orientation, ['sim="dynamic"']), (vs, ['sim="dynamic"']),
+    for path, extra in ((orientation, []), (orientation, ['sim="dynamic"']), (vs, ['sim="dynamic"']),
                             (vs, ['sim="dynamic"', 'features="rendered"']), (vs, ['features="rendered"'])):
-        log(f"closed loop: {path.stem} {' '.join(overrides) or 'kinematic'} ...")
-        runs.append(_real_time_factor(path, [d, *overrides]))
+        log(f"closed loop: {path.stem} {' '.join(extra) or 'kinematic'} ...")
+        runs.append(_real_time_factor(path, [*d, *extra]))
     log("physics floor: MuJoCo RK4 steps alone ...")
     report = {"robot": robot, "machine": _machine(), "camera": camera, "runs": runs,
               "physics_floor": _physics_step_floor(robot)}

@@ -43,13 +43,13 @@ def meets_target(run: dict) -> bool:
             and run["real_time_factor"] >= TARGET["real_time_factor"])
 
 
-def _measure(rate_hz: float, browser: bool, seconds: float, robot: str, log) -> dict:
+def _measure(rate_hz: float, browser: bool, seconds: float, robot: str, log, overrides=()) -> dict:
     from app.ui.app import TeleopApp
     from app.ui.world_view import free_port
 
     dt = 1.0 / rate_hz
     window = int(seconds * rate_hz)
-    app = TeleopApp(LoopSpec(robot=robot, overrides=(f"dt={dt}",), timing_window=window), port=free_port())
+    app = TeleopApp(LoopSpec(robot=robot, overrides=(*overrides, f"dt={dt}"), timing_window=window), port=free_port())
     pw = chromium = None
     try:
         if browser:
@@ -122,13 +122,14 @@ def recording_cost(steps: int = 1500, robot: str = "g1") -> dict:
 
 
 def run_loop_benchmark(seconds: float = 10.0, robot: str = "g1", rates=RATES_HZ, browser: bool = True,
-                       log=None) -> dict:
+                       log=None, overrides: tuple[str, ...] = ()) -> dict:
+    """`overrides` (`--set`) apply to the interactive session of every run, before its rate."""
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     runs = []
     for rate in rates:
         for with_browser in ((False, True) if browser else (False,)):
             with contextlib.redirect_stdout(sys.stderr):  # viser's messages: stdout carries only the --json report
-                runs.append(_measure(rate, with_browser, seconds, robot, log))
+                runs.append(_measure(rate, with_browser, seconds, robot, log, tuple(overrides)))
     rec = recording_cost(robot=robot)
     log(f"bench loop: recording costs {rec['record_ms_mean']:.3f} ms per step, {100 * rec['record_over_step']:.1f} % "
         f"of the step ({rec['step_ms_median']:.3f} ms)")

@@ -117,6 +117,11 @@ def _cmd_gaits(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.set:  # checked on the scenario every benchmark runs, before anything runs
+        from app.config.robot import ROBOT_MODELS_DIR
+        from app.config.scenario import load_scenario
+
+        load_scenario(ROBOT_MODELS_DIR.parent / "scenarios" / "g1_yaw_90.toml", [*args.set, f'robot="{args.robot}"'])
     if args.dynamics:
         from app.bench_dynamics import run_dynamics_benchmark
         from app.config.fields import check_float
@@ -124,7 +129,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         load_robot_config(args.robot)
         seconds = check_float("--seconds", args.seconds, minimum=1.0, maximum=600.0)
-        report = run_dynamics_benchmark(seconds=seconds, robot=args.robot)
+        report = run_dynamics_benchmark(seconds=seconds, robot=args.robot, overrides=args.set)
         if args.json:
             print(json.dumps(report, indent=2))
         return 0
@@ -143,7 +148,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         load_robot_config(args.robot)
         seconds = check_float("--seconds", args.seconds, minimum=2.0, maximum=600.0)
         rates = [check_float("--rates", r, minimum=1.0, maximum=2000.0) for r in args.rates]
-        report = run_loop_benchmark(seconds=seconds, robot=args.robot, rates=rates, browser=not args.no_browser)
+        report = run_loop_benchmark(seconds=seconds, robot=args.robot, rates=rates, browser=not args.no_browser,
+                                    overrides=tuple(args.set))
         if args.json:
             print(json.dumps(report, indent=2))
         return 0
@@ -151,7 +157,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     if args.rounds < 1:
         raise ConfigError("--rounds", f"at least 1 run of each controller, got {args.rounds}")
-    report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends, rounds=args.rounds)
+    report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends, rounds=args.rounds,
+                           overrides=args.set)
     if args.json:
         print(json.dumps(report, indent=2))
     return 0
@@ -402,6 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="time a 20-variant sweep on Ray with 1 and 2 workers instead (speedup, Ray's overhead)")
     bench.add_argument("--seconds", type=float, default=10.0,
                        help="with --loop or --dynamics: simulated seconds per run")
+    bench.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a scenario key of every run, e.g. --set 'core=\"python\"' (the step benchmark "
+                            "then still sets each measurement's own core, solver and controller)")
     bench.add_argument("--no-browser", action="store_true", help="with --loop: skip the runs with a browser")
     bench.set_defaults(func=_cmd_bench)
 

@@ -156,3 +156,9 @@ def test_a_port_in_use_is_refused_but_a_just_stopped_server_is_not_in_the_way():
     client.close()
     listener.close()
     _check_port_free("127.0.0.1", port)
+
+
+def test_bench_set_is_checked_before_anything_runs():
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "bench", "--loop", "--set", 'core="nope"'],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "--set: core: 'nope' is not one of compiled, python" in proc.stderr, proc.stderr
