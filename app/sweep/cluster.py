@@ -31,6 +31,10 @@ TOKEN_ENV = "RAY_AUTH_TOKEN_PATH"
 TOKEN_VALUE_ENV = "RAY_AUTH_TOKEN"  # read before RAY_AUTH_TOKEN_PATH; the user's ~/.ray is left alone
 
 
+# A worker runs one variant per CPU: its numerical libraries must not start a thread per core as well (with them,
+# 2 workers on 2 cores ran each variant 1.9x slower than 1 worker did, and the sweep barely scaled).
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("", 0))
@@ -196,7 +200,7 @@ def connect(address: str) -> None:
     check_address(address)
     try:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="WARNING",
-                 configure_logging=True)
+                 configure_logging=True, runtime_env={"env_vars": WORKER_ENV})
     except (ConnectionError, RuntimeError, ValueError) as e:
         raise ConfigError("--address", f"cannot join the Ray cluster at {address}: {e}") from None
 
