@@ -221,9 +221,25 @@ def node_versions() -> dict[str, str]:
     from app.sweep.task import node_version
 
     remote = ray.remote(num_cpus=0)(node_version)
-    nodes = [n["NodeID"] for n in ray.nodes() if n["Alive"]]
-    refs = [remote.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n, soft=False)).remote() for n in nodes]
-    return {n: r["version"] for n, r in zip(nodes, ray.get(refs, timeout=120), strict=True)}
+    versions: dict[str, str] = {}
+    for attempt in range(3):
+        # A node that has just died is listed alive until the cluster notices: its pinned task is unschedulable,
+        # and the nodes are listed again.
+        nodes = [n["NodeID"] for n in ray.nodes() if n["Alive"] and n["NodeID"] not in versions]
+        refs = {n: remote.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n, soft=False)).remote()
+                for n in nodes}
+        gone = False
+        for n, ref in refs.items():
+            try:
+                versions[n] = ray.get(ref, timeout=120)["version"]
+            except (ray.exceptions.TaskUnschedulableError, ray.exceptions.NodeDiedError):
+                if attempt == 2:
+                    raise
+                gone = True
+        if not gone:
+            break
+        time.sleep(1.0)
+    return versions
 
 
 def remove_dir(path: str) -> None:
