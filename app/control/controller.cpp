@@ -17,7 +17,7 @@ Controller::Controller(const pinocchio::Model& model_in, pinocchio::FrameIndex c
       orientation(model.nv, s.k_orientation), visual(s.lambda), posture(q_d, s.k_posture), hold_task(model.nv - 6),
       stroke(model.nv - 6),
       collision(capsules, s.d_s, s.d_activation, s.xi, lim.a_max, s.dt, s.brake_fraction),
-      limits(lim, model.nv, s.dt), hierarchy(model.nv, s.eps_primary), v_prev(Vector::Zero(model.nv)),
+      limits(lim, model.nv, s.dt, s.xi), hierarchy(model.nv, s.eps_primary), v_prev(Vector::Zero(model.nv)),
       d_prev(Vector::Zero(static_cast<Eigen::Index>(collision.n_pairs()))), v(Vector::Zero(model.nv)) {}
 
 void Controller::reset() {

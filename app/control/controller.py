@@ -59,7 +59,7 @@ class HierarchicalController:
             capsules, settings.d_s, settings.d_activation, settings.xi, robot.limits.a_max, settings.dt,
             settings.brake_fraction,
         )
-        self.limits = JointLimitConstraint(robot.limits, nv, settings.dt)
+        self.limits = JointLimitConstraint(robot.limits, nv, settings.dt, settings.xi)
         self.hierarchy = StrictHierarchy(nv, make_backend(settings.solver), eps1=settings.eps_primary)
         self.v_prev = np.zeros(nv)
         self._d_prev: np.ndarray | None = None  # capsule pair distances at the previous step
