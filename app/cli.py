@@ -117,6 +117,8 @@ def _cmd_gaits(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.set and args.sweep:
+        raise ConfigError("--set", "bench --sweep times its own 20 variants: --set applies to the other benchmarks")
     if args.set:  # checked on the scenario every benchmark runs, before anything runs
         from app.config.robot import ROBOT_MODELS_DIR
         from app.config.scenario import load_scenario

@@ -40,10 +40,10 @@ def with_base_from_momentum(g1, q, v_joints):
 def random_q(g1, rng, spread=1.0):
     lim = g1.limits
     q = g1.q_d.copy()
-    mid, half = 0.5 * (lim.q_lower + lim.q_upper), 0.5 * (lim.q_upper - lim.q_lower)
+    half = 0.5 * (lim.q_upper - lim.q_lower)
     q[7:] = np.clip(g1.q_d[7:] + spread * rng.uniform(-1, 1, g1.n) * half, lim.q_lower, lim.q_upper)
     near = rng.random(g1.n) < 0.15  # some joints right at a limit
-    q[7:][near] = np.where(rng.random(near.sum()) < 0.5, lim.q_lower[near], lim.q_upper[near]) - 0.0 * mid[near]
+    q[7:][near] = np.where(rng.random(near.sum()) < 0.5, lim.q_lower[near], lim.q_upper[near])
     quat = rng.normal(size=4)
     q[3:7] = quat / np.linalg.norm(quat)
     q[:3] = rng.uniform(-1, 1, 3)

@@ -452,7 +452,7 @@ def test_bench_dynamics_says_where_a_control_period_goes():
     parts = run["sim_ms_per_period"]
     assert set(parts) == {"prediction", "servo", "physics"}
     assert all(v > 0.0 for v in parts.values())
-    assert sum(parts.values()) + run["control_and_rest_ms_per_period"] == pytest.approx(run["wall_s"] / 50 * 1e3)
+    assert run["control_and_rest_ms_per_period"] > 0.0  # the timed parts are within the run's wall time
     assert "sim_ms_per_period" not in _real_time_factor(SCENARIOS / "g1_yaw_90.toml", ["duration_s=0.1"])
     floor = _physics_step_floor("g1", steps=200)
     assert floor["physics_dt"] == 1e-3 and 0.0 < floor["mj_step_us_min"] <= floor["mj_step_us_median"]

@@ -251,10 +251,6 @@ class ScenarioRunner:
             arrays["R_target"] = np.asarray(self.targets[-1][1])
         return RunResult(summary, t, qs, vs_real, list(robot.joint_names), arrays)
 
-    def _min_all_pairs(self, q: np.ndarray) -> float:
-        """The smallest distance over every non-adjacent capsule pair (not only the controller's listed ones)."""
-        return self.book.min_distance(q)
-
     def _record(self, k: int, q, v, res, h_norm: float, features, err: float) -> StepRecord:
         vs = self.scenario.mode == "visual_servoing"
         return StepRecord(

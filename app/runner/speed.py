@@ -24,14 +24,14 @@ SCENARIOS = ROBOT_MODELS_DIR.parent / "scenarios"
 
 def _runner(robot: str, seconds: float, overrides: list[str]) -> ScenarioRunner:
     path = SCENARIOS / "g1_yaw_90.toml"
-    return ScenarioRunner(load_scenario(path, [f'robot="{robot}"', f"duration_s={seconds}", *overrides]))
+    return ScenarioRunner(load_scenario(path, [f'robot="{robot}"', *overrides, f"duration_s={seconds}"]))
 
 
 def headless_real_time_factor(robot: str = "g1", seconds: float = 20.0, overrides: list[str] | None = None) -> float:
     runner = _runner(robot, seconds, overrides or [])
     t0 = time.perf_counter()
     runner.run()
-    return seconds / (time.perf_counter() - t0)
+    return runner.scenario.duration_s / (time.perf_counter() - t0)
 
 
 def _timed(obj, name: str, label: str, acc: dict[str, float]) -> None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from app.config.errors import ConfigError
 from app.control.kinematics import base_velocity_from_momentum
 from app.model.robot_model import RobotModel
 
@@ -28,8 +29,8 @@ def sim_core():
     try:
         from app.sim import _sim_core
     except ImportError as e:
-        raise ImportError(f"the compiled simulation core app.sim._sim_core is not built ({e}): run `make` "
-                          "(or `pip install --no-build-isolation -e .` in the venv)") from e
+        raise ConfigError("core", f"the compiled simulation core app.sim._sim_core is not built ({e}): run `make` "
+                                  '(it needs a C++17 compiler), or set core = "python"') from None
     return _sim_core
 
 

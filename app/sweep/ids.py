@@ -70,7 +70,10 @@ def code_version() -> str:
     except importlib_metadata.PackageNotFoundError:
         version = "unknown"
     h = hashlib.sha256()
-    files = sorted([*(ROOT / "app").rglob("*.py"), *(ROOT / "robot_models").rglob("*.toml")])
+    app = ROOT / "app"
+    compiled = [*app.rglob("*.cpp"), *app.rglob("*.hpp"), *app.rglob("*.h"), *(ROOT / "cmake").glob("*.cmake"),
+                ROOT / "CMakeLists.txt"]  # the control step and the simulation are C++: their sources too
+    files = sorted([*app.rglob("*.py"), *(ROOT / "robot_models").rglob("*.toml"), *(f for f in compiled if f.exists())])
     for path in files:
         h.update(str(path.relative_to(ROOT)).encode())
         h.update(path.read_bytes())
