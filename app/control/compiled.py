@@ -26,6 +26,8 @@ from app.model.robot_model import RobotModel
 
 SOLVERS = ("daqp",)
 _VISUAL_SERVOING = MODES.index("visual_servoing")
+OUT_FIELDS = ("status", "task_error", "momentum_residual", "min_distance", "features_visible", "level2_failed",
+              "failed", "kinematics", "collision", "tasks", "qp", "n_relaxed", "relaxed_0", "relaxed_1", "min_pair")
 
 
 def load_core():
@@ -35,6 +37,8 @@ def load_core():
     except ImportError as e:
         raise ConfigError("core", f'the compiled core is not built ({e}): run `make` (it needs a C++17 compiler), '
                                   'or set core = "python"') from None
+    if tuple(_core.OUT_FIELDS) != OUT_FIELDS:  # `step` unpacks the core's result by position
+        raise ConfigError("core", f"the compiled core is out of date (result fields {_core.OUT_FIELDS}): run `make`")
     return _core
 
 
@@ -145,7 +149,7 @@ class CompiledController(HierarchicalController):
     # --- the control step -----------------------------------------------------------------------------------
     def step(self, q: np.ndarray, features: FeatureMeasurement | None = None, hold: bool = False) -> StepResult:
         core = self._core
-        if type(q) is not np.ndarray or q.dtype != np.float64:
+        if type(q) is not np.ndarray or q.dtype != np.float64 or q.ndim != 1:
             q = self._checked_q(q)
         if self._core.mode != _VISUAL_SERVOING or self.stroking:
             core.set_orientation_target(self.orientation.R_des)  # a reorientation sets it directly
