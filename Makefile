@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BIN)/orbit-teleop bench
 	$(BIN)/orbit-teleop bench --loop
 	$(BIN)/orbit-teleop bench --dynamics
+	$(BIN)/orbit-teleop bench --sweep
 
 # Refit the capsule model of a robot: make capsules ROBOT=g1 (review the diff, then commit it).
 ROBOT ?= g1
