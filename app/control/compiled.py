@@ -130,21 +130,28 @@ class CompiledController(HierarchicalController):
         self._stepped = False
 
     def _push_targets(self) -> None:
+        self._push_feature_target()
+        self._push_gains()
+
+    def _push_feature_target(self) -> None:
         self._core.set_feature_target(self.visual.s_d, self.visual.s_dot_d)
+
+    def _push_gains(self) -> None:
         self._core.set_gains(self.visual.lambda_, self.posture.k_posture, self.orientation.k_orientation,
                              self.collision.d_s)
 
     def seed_targets(self, q: np.ndarray, features: FeatureMeasurement | None = None) -> None:
         super().seed_targets(q, features)
-        self._push_targets()
+        self._push_feature_target()
 
     def set_feature_target(self, s_d: np.ndarray, s_dot_d: np.ndarray | None = None) -> None:
+        """Called at every step of a servoing session (the target ramp): the target alone reaches the core."""
         super().set_feature_target(s_d, s_dot_d)
-        self._push_targets()
+        self._push_feature_target()
 
     def set_gains(self, lambda_=None, k_posture=None, k_orientation=None, d_s=None) -> None:
         super().set_gains(lambda_, k_posture, k_orientation, d_s)
-        self._push_targets()
+        self._push_gains()
 
     # --- the control step -----------------------------------------------------------------------------------
     def step(self, q: np.ndarray, features: FeatureMeasurement | None = None, hold: bool = False) -> StepResult:
