@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from app.bench import machine
 from app.config.robot import ROBOT_MODELS_DIR
 from app.config.scenario import load_scenario
 from app.runner.run import ScenarioRunner
@@ -108,23 +109,10 @@ def run_dynamics_benchmark(seconds: float = 10.0, robot: str = "g1", frames: int
         log(f"closed loop: {path.stem} {' '.join(extra) or 'kinematic'} ...")
         runs.append(_real_time_factor(path, [*d, *extra]))
     log("physics floor: MuJoCo RK4 steps alone ...")
-    report = {"robot": robot, "machine": _machine(), "camera": camera, "runs": runs,
+    report = {"robot": robot, "machine": machine(), "camera": camera, "runs": runs,
               "physics_floor": _physics_step_floor(robot)}
     _print_table(report)
     return report
-
-
-def _machine() -> dict:
-    """The CPU by name (from /proc/cpuinfo; `platform.processor()` is empty on Linux) and the core count."""
-    import os
-    from pathlib import Path
-
-    cpu = ""
-    info = Path("/proc/cpuinfo")
-    if info.exists():
-        cpu = next((line.split(":", 1)[1].strip() for line in info.read_text().splitlines()
-                    if line.startswith("model name")), "")
-    return {"cpu": cpu, "cores": os.cpu_count()}
 
 
 def _print_table(r: dict) -> None:

@@ -11,31 +11,17 @@ overruns below 0.1 % of the steps, a real-time factor >= 0.995.
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
 import time
 
 import numpy as np
 
+from app.bench import machine
 from app.server import commands as cmd
 from app.server.loop import LoopSpec
 
 RATES_HZ = (100.0, 500.0, 1000.0)
 TARGET = {"p99_over_dt": 1.5, "overrun_fraction": 1e-3, "real_time_factor": 0.995}
-
-
-def cpu_name() -> str:
-    """The CPU's model name from /proc/cpuinfo (`platform.processor()` is empty on Linux)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    import platform
-
-    return platform.machine()
 
 
 def meets_target(run: dict) -> bool:
@@ -133,5 +119,5 @@ def run_loop_benchmark(seconds: float = 10.0, robot: str = "g1", rates=RATES_HZ,
     rec = recording_cost(robot=robot)
     log(f"bench loop: recording costs {rec['record_ms_mean']:.3f} ms per step, {100 * rec['record_over_step']:.1f} % "
         f"of the step ({rec['step_ms_median']:.3f} ms)")
-    return {"machine": {"cpu": cpu_name(), "cores": os.cpu_count()}, "loop": runs, "seconds_per_run": seconds,
+    return {"machine": machine(), "loop": runs, "seconds_per_run": seconds,
             "recording": rec}

@@ -135,10 +135,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(report, indent=2))
         return 0
+    if args.rounds is not None and args.rounds < 1:
+        raise ConfigError("--rounds", f"at least 1, got {args.rounds}")
     if args.sweep:
-        from app.sweep.bench import run_sweep_benchmark
+        from app.sweep.bench import ROUNDS, run_sweep_benchmark
 
-        report = run_sweep_benchmark()
+        report = run_sweep_benchmark(rounds=args.rounds or ROUNDS)
         if args.json:
             print(json.dumps(report, indent=2))
         return 0
@@ -157,9 +159,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return 0
     from app.bench import run_benchmark
 
-    if args.rounds < 1:
-        raise ConfigError("--rounds", f"at least 1 run of each controller, got {args.rounds}")
-    report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends, rounds=args.rounds,
+    report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends, rounds=args.rounds or 4,
                            overrides=args.set)
     if args.json:
         print(json.dumps(report, indent=2))
@@ -398,8 +398,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--steps", type=int, default=1500, help="control steps per measurement (>= 1000)")
     bench.add_argument("--robot", default="g1")
-    bench.add_argument("--rounds", type=int, default=4,
-                       help="runs of each controller, in ABBA order, for orientation_ratio_vs_placo")
+    bench.add_argument("--rounds", type=int, default=None,
+                       help="runs of each controller, in ABBA order, for orientation_ratio_vs_placo (default 4); with "
+                            "--sweep, rounds of a 1-worker and a 2-worker pass (default 7)")
     bench.add_argument("--backends", nargs="*", default=None, help="QP back-ends to time (default: all installed)")
     bench.add_argument("--loop", action="store_true",
                        help="time the server loop's period and session step instead (without and with a browser)")

@@ -124,11 +124,12 @@ class LocalRay:
     temp_dir: str
 
     @classmethod
-    def start(cls, num_cpus: int) -> LocalRay:
+    def start(cls, num_cpus: int, env: dict[str, str] | None = None) -> LocalRay:
+        """`env`: more environment for the instance's processes (Ray reads its settings from `RAY_*` names)."""
         temp_dir = tempfile.mkdtemp(prefix="orbit-sweep-ray-")
         # Ray reads a process's token once: a second instance in the same process must have the same one.
         os.environ.setdefault(TOKEN_VALUE_ENV, secrets.token_hex(32))
-        env = {k: v for k, v in os.environ.items() if k != TOKEN_ENV}
+        env = {**{k: v for k, v in os.environ.items() if k != TOKEN_ENV}, **(env or {})}
         port = free_port()
         cmd = node_command(os.path.join(temp_dir, "ray"), num_cpus, head_port=port)
         supervisor = subprocess.Popen(

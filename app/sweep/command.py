@@ -38,14 +38,15 @@ def finish(out: Path) -> tuple[list[dict], dict]:
     return rows, statistics(rows)
 
 
-def start_ray(address: str | None, workers: int | None):
-    """A local instance with `workers` CPUs (returned, to be stopped), or the cluster at `address` (None)."""
+def start_ray(address: str | None, workers: int | None, env: dict[str, str] | None = None):
+    """A local instance with `workers` CPUs and `env` (returned, to be stopped), or the cluster at `address`
+    (None)."""
     import ray
 
     from app.sweep.cluster import LocalRay, connect
 
     if address is None:
-        local = LocalRay.start(workers or os.cpu_count() or 1)
+        local = LocalRay.start(workers or os.cpu_count() or 1, env)
         try:
             connect(local.address)
         except BaseException:

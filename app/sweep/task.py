@@ -49,6 +49,7 @@ def run_variant(robots: WorkerRobots, scenario: Scenario, keep_trajectory: bool)
     from app.runner.run import ScenarioRunner
 
     where = {"worker": worker_info(robots)}
+    started_at = time.time()
     t0 = time.perf_counter()
     try:
         robot = robots.get(scenario.robot)
@@ -60,7 +61,7 @@ def run_variant(robots: WorkerRobots, scenario: Scenario, keep_trajectory: bool)
         return {"status": "failed", "error": f"{type(e).__name__}: {e}\n{tb}", **where}
     return {"status": "ok", "summary": result.summary,
             "trajectory": trajectory_bytes(result) if keep_trajectory else None, "worker": worker_info(robots),
-            "run_s": time.perf_counter() - t0}
+            "started_at": started_at, "run_s": time.perf_counter() - t0}
 
 
 def worker_info(robots: WorkerRobots) -> dict:
