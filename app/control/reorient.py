@@ -32,9 +32,12 @@ from app.gaits.loop import Gait
 
 @dataclass(frozen=True)
 class ReorientSettings:
-    finish_angle: float = np.radians(60.0)  # within this, the one-shot task finishes
+    # From 200 random G1 attitudes (seeds 1-3): finishing within 80 deg instead of 60 saves a stroke cycle where
+    # the one-shot task is faster (median time to 1 deg 6.1 -> 4.9-5.1 s), and strokes beyond 90 deg instead of 100
+    # spare the turns of 96-103 deg where the one-shot task stalls a few degrees short.
+    finish_angle: float = np.radians(80.0)  # within this, the one-shot task finishes
     waypoint_angle: float = np.radians(45.0)  # within this of an intermediate waypoint, go on to the next
-    reach_angle: float = np.radians(100.0)  # base_orientation: farther than this, strokes from the start
+    reach_angle: float = np.radians(90.0)  # base_orientation: farther than this, strokes from the start
     stall_s: float = 1.0
     stall_angle: float = np.radians(1.0)  # a one-shot task stuck farther than this turns to strokes
     check_every: int = 10  # control steps between looks at the one-shot task's progress
