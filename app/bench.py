@@ -24,6 +24,8 @@ from app.control.qp import benchmark_backends
 from app.runner.run import ScenarioRunner
 from app.runner.speed import headless_real_time_factor
 
+RATIO_ROUNDS = 4  # ABBA rounds of whole runs for orientation_ratio_vs_placo
+
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 PARTS = ("kinematics", "collision", "tasks", "qp")
 
@@ -112,7 +114,7 @@ def _lean_loop(runs: list[tuple[Path, list[str]]], steps: int, block: int = 100)
 
 
 def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | None = None, log=None,
-                  rounds: int = 4, overrides: list[str] | None = None) -> dict:
+                  rounds: int = RATIO_ROUNDS, overrides: list[str] | None = None) -> dict:
     """The shipped G1 yaw 90 and VS pan 25 + tilt 10 scenarios, run on `robot`, per back-end, then PlaCo.
 
     `overrides` (`--set`) apply to every run first; each measurement then sets its own core, solver and

@@ -135,12 +135,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(report, indent=2))
         return 0
-    if args.rounds is not None and args.rounds < 1:
-        raise ConfigError("--rounds", f"at least 1, got {args.rounds}")
     if args.sweep:
         from app.sweep.bench import ROUNDS, run_sweep_benchmark
 
-        report = run_sweep_benchmark(rounds=args.rounds or ROUNDS)
+        report = run_sweep_benchmark(rounds=_rounds(args.rounds, ROUNDS))
         if args.json:
             print(json.dumps(report, indent=2))
         return 0
@@ -157,13 +155,20 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(report, indent=2))
         return 0
-    from app.bench import run_benchmark
+    from app.bench import RATIO_ROUNDS, run_benchmark
 
-    report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends, rounds=args.rounds or 4,
+    report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends,
+                           rounds=_rounds(args.rounds, RATIO_ROUNDS),
                            overrides=args.set)
     if args.json:
         print(json.dumps(report, indent=2))
     return 0
+
+
+def _rounds(given: int | None, default: int) -> int:
+    if given is not None and given < 1:
+        raise ConfigError("--rounds", f"at least 1, got {given}")
+    return default if given is None else given
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -400,7 +405,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--robot", default="g1")
     bench.add_argument("--rounds", type=int, default=None,
                        help="runs of each controller, in ABBA order, for orientation_ratio_vs_placo (default 4); with "
-                            "--sweep, rounds of a 1-worker and a 2-worker pass (default 7)")
+                            "--sweep, rounds of a 1-worker and a 2-worker pass (default 7); not used by --loop "
+                            "and --dynamics")
     bench.add_argument("--backends", nargs="*", default=None, help="QP back-ends to time (default: all installed)")
     bench.add_argument("--loop", action="store_true",
                        help="time the server loop's period and session step instead (without and with a browser)")

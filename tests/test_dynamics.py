@@ -446,7 +446,8 @@ def test_the_core_key_reaches_the_kinematic_prediction(g1):
 
 def test_bench_dynamics_says_where_a_control_period_goes():
     """`bench --dynamics`' parts of a dynamic run (no speed bound here: the figures are the benchmark's)."""
-    from app.bench_dynamics import _machine, _physics_step_floor, _real_time_factor
+    from app.bench import machine as bench_machine
+    from app.bench_dynamics import _physics_step_floor, _real_time_factor
 
     run = _real_time_factor(SCENARIOS / "g1_yaw_90.toml", ["duration_s=0.5", 'sim="dynamic"'])
     parts = run["sim_ms_per_period"]
@@ -456,5 +457,5 @@ def test_bench_dynamics_says_where_a_control_period_goes():
     assert "sim_ms_per_period" not in _real_time_factor(SCENARIOS / "g1_yaw_90.toml", ["duration_s=0.1"])
     floor = _physics_step_floor("g1", steps=200)
     assert floor["physics_dt"] == 1e-3 and 0.0 < floor["mj_step_us_min"] <= floor["mj_step_us_median"]
-    machine = _machine()
+    machine = bench_machine()
     assert machine["cores"] >= 1 and isinstance(machine["cpu"], str)

@@ -385,16 +385,26 @@ def test_resume_after_a_sigkilled_driver_gives_the_uninterrupted_results(ray_clu
 
 
 def test_bench_sweep_times_one_worker_alone_and_two_at_once_on_warm_workers():
-    """`bench --sweep`: in the 1-worker pass the held CPU lets one variant run at a time, in the 2-worker pass two
-    run at once, every variant on a worker warmed before the timing; its local Ray is stopped afterwards."""
+    """`bench --sweep`: in the 1-worker passes the held CPU lets one variant run at a time, in the 2-worker passes
+    two run at once (both orders of a round), every variant on a worker warmed before the timing; the speedup is
+    the median of the rounds' ratios; its local Ray is stopped afterwards."""
     before = sweep_ray_dirs()
-    p = cli("bench", "--sweep", "--rounds", "1", "--json")
+    p = cli("bench", "--sweep", "--rounds", "2", "--json")
     out, err = p.communicate(timeout=600)
     assert p.returncode == 0, err
     report = json.loads(out)
-    assert report["rounds"] == 1 and len(report["sweep_speedup_2_workers_rounds"]) == 1
+    assert report["rounds"] == 2
+    assert len(report["wall_1_worker_s_rounds"]) == len(report["wall_2_workers_s_rounds"]) == 2
     assert report["failed"] == 0 and report["workers_started_after_warm_up"] == 0, report
     assert report["max_concurrency_1_worker"] == 1 and report["max_concurrency_2_workers"] == 2, report
-    assert report["sweep_speedup_2_workers"] == report["wall_1_worker_s"] / report["wall_2_workers_s"]
+    ratios = [a / b for a, b in zip(report["wall_1_worker_s_rounds"], report["wall_2_workers_s_rounds"], strict=True)]
+    assert report["sweep_speedup_2_workers_rounds"] == ratios
+    assert report["sweep_speedup_2_workers"] == pytest.approx(sum(ratios) / 2, rel=1e-12)
     assert "sweep_speedup_2_workers" in err and report["machine"]["cpu"] in err
     assert not sweep_ray_dirs() - before
+
+
+@pytest.mark.parametrize("mode", [["--sweep"], []])
+def test_bench_refuses_rounds_below_one_naming_it(capsys, mode):
+    assert main(["bench", *mode, "--rounds", "0"]) == 2
+    assert "--rounds: at least 1, got 0" in capsys.readouterr().err

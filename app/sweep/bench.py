@@ -3,11 +3,10 @@
 One local instance with 2 CPUs. A warm-up variant per worker first (worker start and robot load excluded); then
 `ROUNDS` rounds, each timing the same 20 variants, queued as a sweep queues them, from the first submit to the
 last result, once with 1 worker (an idle actor holds the other CPU) and once with 2, the order alternating from
-round to round. This machine's speed drifts by up to 50 % over a second or so (the same variant ran in 0.10 and
-then 0.15 s); the two passes of a round run within seconds of each other, and the figures are medians over the rounds
-(the speedup: of each round's ratio). Ray's
-overhead is a 1-worker round's wall time beyond the variants' own run time (measured inside the tasks), over
-that run time.
+round to round. A virtual machine's speed drifts (the same variant ran in 0.10 and then 0.15 s): the two passes
+of a round run seconds apart, and each figure is a median over the rounds (the speedup: of each round's
+ratio). Ray's overhead is a 1-worker pass's wall time beyond the variants' own run time (measured inside the
+tasks), over that run time.
 """
 
 from __future__ import annotations
@@ -28,6 +27,7 @@ DURATION_S = 12.0  # the shipped SO(3) sweep's
 ROUNDS = 7
 CPUS = 2
 RELEASE_TIMEOUT_S = 60.0
+WARM_UP_TRIES = 5
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -56,7 +56,8 @@ def timed(variants, out: Path, version: str, workers: int) -> dict:
     run_variants(variants, out, version, in_flight(None, None, workers), False, Progress(len(variants), quiet=True),
                  on_result=lambda record, outcome: done.append(outcome))
     wall = time.perf_counter() - t0
-    return {"wall_s": wall, "run_s": sum(o.get("run_s", 0.0) for o in done), "pids": {o["worker"]["pid"] for o in done},
+    return {"wall_s": wall, "run_s": sum(o.get("run_s", 0.0) for o in done),
+            "pids": {o["worker"]["pid"] for o in done if "worker" in o},  # not for a task Ray gave up on
             "max_concurrency": max_concurrency(done), "failed": sum(o["status"] != "ok" for o in done)}
 
 
@@ -77,18 +78,19 @@ def one_worker_pass(variants, out: Path, version: str) -> dict:
 
     hold = ray.remote(num_cpus=1)(CpuHold).remote()
     try:
-        ray.get(hold.ready.remote())
-        return timed(variants, out, version, 1)
+        ray.get(hold.ready.remote(), timeout=RELEASE_TIMEOUT_S)
+        result = timed(variants, out, version, 1)
     finally:
         ray.kill(hold)
-        deadline = time.monotonic() + RELEASE_TIMEOUT_S
-        while ray.available_resources().get("CPU", 0.0) < CPUS:
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"the held CPU was not released within {RELEASE_TIMEOUT_S:g} s")
-            time.sleep(0.05)
+    deadline = time.monotonic() + RELEASE_TIMEOUT_S
+    while ray.available_resources().get("CPU", 0.0) < CPUS:
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the held CPU was not released within {RELEASE_TIMEOUT_S:g} s")
+        time.sleep(0.05)
+    return result
 
 
-def summary_lines(r: dict) -> str:
+def summary_text(r: dict) -> str:
     rounds = ", ".join(f"{x:.2f}" for x in r["sweep_speedup_2_workers_rounds"])
     return "\n".join([
         f"sweep_speedup_2_workers {r['sweep_speedup_2_workers']:.2f} (median of the rounds: {rounds})",
@@ -120,7 +122,13 @@ def run_sweep_benchmark(rounds: int = ROUNDS, count: int = VARIANTS, duration_s:
         local = start_ray(None, CPUS, env={"RAY_idle_worker_killing_time_threshold_ms": str(3_600_000)})
         try:
             log(f"warm-up: one variant per worker on a local Ray instance with {CPUS} CPUs ...")
-            warm = timed(variants[:CPUS], tmp / "warmup", version, CPUS)
+            warmed: set[int] = set()
+            for attempt in range(WARM_UP_TRIES):  # a worker that starts late leaves its variant to the other one
+                warmed |= timed(variants[:CPUS], tmp / f"warmup{attempt}", version, CPUS)["pids"]
+                if len(warmed) >= CPUS:
+                    break
+            else:
+                raise RuntimeError(f"the warm-up ran on {len(warmed)} workers, not {CPUS}, in {WARM_UP_TRIES} tries")
             one: list[dict] = []
             two: list[dict] = []
             for r in range(rounds):
@@ -132,8 +140,10 @@ def run_sweep_benchmark(rounds: int = ROUNDS, count: int = VARIANTS, duration_s:
                     else:
                         two.append(timed(variants, out, version, 2))
         finally:
-            ray.shutdown()
-            local.stop()
+            try:
+                ray.shutdown()
+            finally:
+                local.stop()
     wall_1 = [p["wall_s"] for p in one]
     wall_2 = [p["wall_s"] for p in two]
     run_1 = [p["run_s"] for p in one]
@@ -148,6 +158,7 @@ def run_sweep_benchmark(rounds: int = ROUNDS, count: int = VARIANTS, duration_s:
         "wall_2_workers_s": statistics.median(wall_2),
         "wall_1_worker_s_rounds": wall_1,
         "wall_2_workers_s_rounds": wall_2,
+        # a pass's mean run time per variant, the median over the rounds
         "variant_run_s_mean_1_worker": statistics.median(run_1) / count,
         "variant_run_s_mean_2_workers": statistics.median(p["run_s"] for p in two) / count,
         "sweep_speedup_2_workers": statistics.median(speedups),
@@ -159,8 +170,8 @@ def run_sweep_benchmark(rounds: int = ROUNDS, count: int = VARIANTS, duration_s:
         "max_concurrency_1_worker": max(p["max_concurrency"] for p in one),
         "max_concurrency_2_workers": max(p["max_concurrency"] for p in two),
         "failed": sum(p["failed"] for p in one + two),
-        "workers_started_after_warm_up": len(set().union(*(p["pids"] for p in one + two)) - warm["pids"]),
+        "workers_started_after_warm_up": len(set().union(*(p["pids"] for p in one + two)) - warmed),
         "load_average_1min": os.getloadavg()[0],
     }
-    log(summary_lines(report))
+    log(summary_text(report))
     return report
