@@ -77,29 +77,25 @@ def _measure(rate_hz: float, browser: bool, seconds: float, robot: str, log, ove
 
 def recording_cost(steps: int = 1500, robot: str = "g1") -> dict:
     """What recording adds to each loop step (building the step's record, and per batch pickling and queueing it
-    for the recorder process), on average, against the step's median, in this process on the same session."""
+    for the recorder process, as `_LoopRecorder` does), on average, against the step's median, in this process
+    on the same session. The queue's feeder thread is started before the timing (once per process, 15 ms)."""
     import multiprocessing as mp
-    from multiprocessing.reduction import ForkingPickler
 
     from app.server.loop import _LoopRecorder
     from app.server.session import TeleopSession, default_scenario
 
-    BATCH = _LoopRecorder.BATCH
     session = TeleopSession(default_scenario(robot))
     session.apply(cmd.SetOrientationTarget((0.0, 0.0, np.radians(45.0))))
     session.apply(cmd.Start())
     q = mp.get_context("spawn").Queue()
+    feed = _LoopRecorder(q, None, session)
+    q.put(("started",))
     step_s, record_s = np.zeros(steps), np.zeros(steps)
-    batch: list = []
     for k in range(steps):
         t0 = time.perf_counter()
         session.advance()
         t1 = time.perf_counter()
-        batch.append(session.step_record().pack())
-        if len(batch) == BATCH:  # as the loop does: one put per BATCH steps
-            ForkingPickler.dumps(("steps", batch))  # what the queue's feeder thread then does, counted here
-            q.put(("steps", batch))
-            batch = []
+        feed.step(session)
         record_s[k], step_s[k] = time.perf_counter() - t1, t1 - t0
     q.close()
     q.cancel_join_thread()

@@ -275,3 +275,38 @@ def test_paused_at_q_d_the_status_has_the_minimum_distance(g1):
     from app.config.fields import read_toml
 
     assert d == pytest.approx(read_toml(report)["report"]["min_distance_at_q_d_m"], abs=2e-5)
+
+
+def test_the_record_the_loop_queues_is_the_session_state(session):
+    """`packed_step_record` (what the loop queues each step) unpacks to the state it was taken from, the damper
+    pairs the compiled core reads cheaply included (the same names `_last` gives), in both simulations."""
+    from app.control.controller import HierarchicalController
+    from app.record.records import StepRecord
+
+    session.apply(cmd.SetOrientationTarget((60 * DEG, 0.0, 0.0)))
+    session.apply(cmd.Start())
+    seen_pairs = 0
+    for k in range(300):
+        session.advance()
+        if k == 150:
+            session.apply(cmd.Stop())
+        rec = StepRecord.unpack(session.packed_step_record())
+        assert rec.step == session.steps and rec.t == session.t and rec.run_state == session.run_state
+        np.testing.assert_array_equal(rec.q, session.q)
+        np.testing.assert_array_equal(rec.v, session.v)
+        np.testing.assert_array_equal(rec.goal_rpy, pin.rpy.matrixToRpy(session.R_goal))
+        np.testing.assert_array_equal(rec.s_cmd, session.s_cmd)
+        assert rec.momentum_norm == float(np.linalg.norm(session.h))
+        assert rec.min_distance == session.last.min_distance and rec.qp_status == session.last.status
+        assert rec.active_pairs == HierarchicalController.active_pairs(session.controller)
+        seen_pairs += bool(rec.active_pairs)
+        assert rec.q_pred is None
+    assert seen_pairs > 0  # the roll turn brings capsules within the dampers' reach
+    session.apply(cmd.Reset())
+    session.apply(cmd.SetSimulation("dynamic"))
+    session.apply(cmd.SetOrientationTarget((0.0, 0.0, 20 * DEG)))
+    session.apply(cmd.Start())
+    run(session, 20)
+    rec = session.step_record()
+    assert rec.sim == "dynamic" and rec.prediction_gap == session.sim.prediction_gap()
+    np.testing.assert_array_equal(rec.q_pred, session.sim.q_pred)

@@ -239,6 +239,8 @@ NB_MODULE(_core, m) {
              c.controller.orientation.k_orientation = k_orientation;
              c.controller.collision.d_s = d_s;
            })
+      .def_prop_ro("last_active", [](Core& c) { return c.controller.coll.active; },
+                   "The listed pair index of each damper row at the last step (a copy: a few integers).")
       .def("last_rows",
            [](Core& c) {
              const auto& ctl = c.controller;

@@ -75,6 +75,7 @@ class CompiledController(HierarchicalController):
         )
         self._v, self._v_prev, self._out = self._core.v, self._core.v_prev, self._core.out
         self._stepped = False
+        self._pair_names: dict[tuple[int, ...], list[str]] = {}  # by active set: it changes seldom
         super().__init__(robot, capsules, settings, mode)
         self._push_targets()
 
@@ -122,6 +123,19 @@ class CompiledController(HierarchicalController):
         names = [self.capsules.pair_names[k] for k in active]
         res = SimpleNamespace(failed=bool(self._out[6]), lb=lb, ub=ub, h=h)
         return (self._v.copy(), res, SimpleNamespace(G=G, names=names), lb_acc, ub_acc)
+
+    def active_pairs(self) -> list[str]:
+        """The capsule pairs that had a damper row at the last step, read off the core alone (the recorder asks
+        every step: `_last` would copy every bound and row)."""
+        if not self._stepped:
+            return []
+        active = tuple(self._core.last_active)
+        names = self._pair_names.get(active)
+        if names is None:
+            if len(self._pair_names) > 1000:
+                self._pair_names.clear()
+            names = self._pair_names[active] = [self.capsules.pair_names[k] for k in active]
+        return list(names)
 
     @_last.setter
     def _last(self, value) -> None:

@@ -198,7 +198,8 @@ class HierarchicalController:
 
     def active_pairs(self) -> list[str]:
         """The capsule pairs that had a damper row at the last step (free: read, not computed)."""
-        return [] if self._last is None else list(self._last[2].names)
+        last = self._last
+        return [] if last is None else list(last[2].names)
 
     def active_constraints(self) -> tuple[str, ...]:
         """Names of the constraints binding at the last step's solution (for a QP status display; computed on

@@ -1,12 +1,14 @@
 """The recorder process: it drains a lossless queue of step and command records from the loop and writes them
 to MCAP, so that writing and compressing never run on the loop's time. It only observes.
 
-Queue items: `("open", path, metadata)` starts a file, then `("steps", [packed steps])` and `CommandRecord`s, then
+Queue items: `("open", path, metadata)` starts a file, then `("steps", pickled [packed steps])` and
+`CommandRecord`s, then
 `("close",)` finishes it (and its path is reported on `finished`); `STOP` ends the process.
 """
 
 from __future__ import annotations
 
+import pickle
 import queue
 from pathlib import Path
 
@@ -53,7 +55,7 @@ def _recorder_main(items, finished) -> None:
             elif writer is None:
                 continue
             elif kind == "steps":
-                for packed in item[1]:
+                for packed in pickle.loads(item[1]):  # the loop's own bytes, pickled in its flush
                     writer.step(StepRecord.unpack(packed))
             elif isinstance(item, CommandRecord):
                 writer.command(item)

@@ -9,6 +9,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+def pack_step(scalars: tuple, arrays: tuple) -> tuple:
+    """`StepRecord.pack` from its values in `StepRecord._SCALARS` and `_ARRAYS` order (float64 arrays or None),
+    without the record: the loop packs each step this way."""
+    shapes = tuple([None if a is None else a.shape for a in arrays])
+    return (*scalars, shapes, np.concatenate([a for a in arrays if a is not None], axis=None).tobytes())
+
+
 @dataclass
 class StepRecord:
     step: int  # steps done after this one (1 for the first)
@@ -58,11 +65,9 @@ class StepRecord:
     def pack(self) -> tuple:
         """A compact form for the queue to the recorder: the arrays in one float64 buffer (pickling a dataclass
         of many small arrays costs the loop several times more)."""
-        present = [getattr(self, k) for k in self._ARRAYS]
-        present = [a if a is None or isinstance(a, np.ndarray) else np.asarray(a, dtype=float) for a in present]
-        shapes = tuple(None if a is None else a.shape for a in present)
-        flat = np.concatenate([a.reshape(-1) for a in present if a is not None])
-        return (*(getattr(self, k) for k in self._SCALARS), shapes, flat.astype(float, copy=False).tobytes())
+        return pack_step(tuple(getattr(self, k) for k in self._SCALARS),
+                         tuple(None if (a := getattr(self, k)) is None else np.asarray(a, dtype=float)
+                               for k in self._ARRAYS))
 
     @classmethod
     def unpack(cls, packed: tuple) -> StepRecord:

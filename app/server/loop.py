@@ -21,6 +21,7 @@ import gc
 import math
 import multiprocessing as mp
 import os
+import pickle
 import queue
 import threading
 import time
@@ -345,13 +346,15 @@ class _LoopRecorder:
         self._batch: list[tuple] = []
 
     def step(self, session) -> None:
-        self._batch.append(session.step_record().pack())
+        self._batch.append(session.packed_step_record())
         if len(self._batch) >= self.BATCH:
             self.flush()
 
     def flush(self) -> None:
+        """One put per batch, pickled here: the queue's feeder thread then only writes bytes, instead of
+        pickling the batch while holding the GIL that the loop's next step waits for."""
         if self._batch:
-            self.queue.put(("steps", self._batch))
+            self.queue.put(("steps", pickle.dumps(self._batch, protocol=pickle.HIGHEST_PROTOCOL)))
             self._batch = []
 
     def command(self, rec) -> None:

@@ -32,7 +32,7 @@ from app.control.factory import make_controller
 from app.control.reorient import orientation_waypoints
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
-from app.record.records import StepRecord
+from app.record.records import StepRecord, pack_step
 from app.runner.run import check_features_in_image, resolve_target
 from app.server import commands as cmd
 from app.server.snapshot import CapsuleView, Snapshot
@@ -421,23 +421,26 @@ class TeleopSession:
             return float(np.linalg.norm(pin.log3(self.R_cmd.T @ self.R_goal))) < 1e-9
         return float(np.max(np.abs(self.s_cmd - self.s_goal))) < 1e-12
 
-    def step_record(self) -> StepRecord:
-        """The last step as the recorder keeps it (cheap: copies and the last result, nothing recomputed)."""
+    def packed_step_record(self) -> tuple:
+        """The last step as the loop queues it to the recorder, `StepRecord.pack`'s form built without the record
+        (the loop's own cost of recording: copies and the last result, nothing recomputed)."""
         res = self.last
-        return StepRecord(
-            step=self.steps, t=self.t, q=self.q.copy(), v=self.v.copy(), mode=self.mode,
-            run_state=self.run_state, qp_status="paused" if res is None else res.status,
-            orientation_error=self._errors_now[0], feature_error=self._errors_now[1],
-            momentum_norm=float(np.linalg.norm(self.h)),
-            momentum_residual=0.0 if res is None else res.momentum_residual,
-            min_distance=float("inf") if res is None else res.min_distance,
-            step_ms=0.0 if res is None else 1e3 * sum(res.timing.values()),
-            relaxed=[] if res is None else list(res.relaxed), active_pairs=self.controller.active_pairs(),
-            goal_rpy=pin.rpy.matrixToRpy(self.R_goal), target_rpy=pin.rpy.matrixToRpy(self.R_cmd),
-            s=self.features.s.copy(), s_goal=self.s_goal.copy(), s_cmd=self.s_cmd.copy(), sim=self.sim_name,
-            prediction_gap=self.sim.prediction_gap() if self.sim_name == "dynamic" else 0.0,
-            q_pred=self.sim.q_pred.copy() if self.sim_name == "dynamic" else None, camera_message=self.camera.message,
-        )
+        dynamic = self.sim_name == "dynamic"
+        h = self.h
+        scalars = (  # in StepRecord._SCALARS order
+            self.steps, self.t, self.mode, self.run_state, "paused" if res is None else res.status,
+            self._errors_now[0], self._errors_now[1], float(np.sqrt(h.dot(h))),
+            0.0 if res is None else res.momentum_residual, float("inf") if res is None else res.min_distance,
+            0.0 if res is None else 1e3 * sum(res.timing.values()), [] if res is None else list(res.relaxed),
+            self.controller.active_pairs(), self.sim_name, self.sim.prediction_gap() if dynamic else 0.0,
+            self.camera.message)
+        arrays = (self.q, self.v, pin.rpy.matrixToRpy(self.R_goal), pin.rpy.matrixToRpy(self.R_cmd),  # _ARRAYS
+                  self.features.s, self.s_goal, self.s_cmd, self.sim.q_pred if dynamic else None)
+        return pack_step(scalars, arrays)
+
+    def step_record(self) -> StepRecord:
+        """The last step as the recorder keeps it (what the loop queues, unpacked: one definition of both)."""
+        return StepRecord.unpack(self.packed_step_record())
 
     def _min_distance_at_rest(self) -> float:
         """Before the first step there is no solution to read it from: the listed pairs at `q`, once per `q`."""
