@@ -2,8 +2,8 @@
 to MCAP, so that writing and compressing never run on the loop's time. It only observes.
 
 Queue items: `("open", path, metadata)` starts a file, then `("steps", pickled [packed steps])` and
-`CommandRecord`s, then
-`("close",)` finishes it (and its path is reported on `finished`); `STOP` ends the process.
+`CommandRecord`s, then `("close",)` finishes it (and its path is reported on `finished`); `STOP` ends the
+process.
 """
 
 from __future__ import annotations
