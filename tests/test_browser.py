@@ -322,9 +322,7 @@ class TestLiveApp:
             snap = app.loop.latest()
             return snap if np.max(np.abs(snap.s_goal - start_goal)) > 0.01 else None
 
-        wait_until(goal_moved, what="the dragged goal reaching the loop")
-        wait_until(lambda: not layer.dragging, what="the drag's end reaching the server")
-        s = wait_until(lambda: feature_goal_applied(app), what="the drag's last update applied")
+        s = wait_drag_applied(app, layer, goal_moved, "the dragged goal reaching the loop")
         shift = s.s_goal - start_goal
         np.testing.assert_allclose(shift, np.tile(shift[0], (4, 1)), atol=1e-9,
                                    err_msg="Shift moves the whole pattern")
@@ -356,9 +354,7 @@ class TestLiveApp:
             snap = app.loop.latest()
             return snap if np.max(np.abs(snap.s_goal - before_goal)) > 0.005 else None
 
-        wait_until(one_point_moved, what="the dragged point reaching the loop")
-        wait_until(lambda: not layer.dragging, what="the drag's end reaching the server")
-        s = wait_until(lambda: feature_goal_applied(app), what="the drag's last update applied")
+        s = wait_drag_applied(app, layer, one_point_moved, "the dragged point reaching the loop")
         moved = np.flatnonzero(np.max(np.abs(s.s_goal - before_goal), axis=1) > 1e-12)
         assert moved.tolist() == [2], f"only the dragged point moves, not {moved.tolist()}"
         # Four points move rigidly with the camera: one point moved alone is mostly not a view the robot can take,
@@ -417,6 +413,14 @@ class TestLiveApp:
         s = app.loop.latest()
         assert s.sim == "dynamic" and s.q_pred is not None and s.camera_frame > 0
         page.screenshot(path=str(ARTIFACTS / "07_dynamic_rendered.png"))
+
+
+def wait_drag_applied(app, layer, moved, what: str):
+    """The snapshot once a drag's goal has reached the loop (`moved`), the drag has ended on the server and its
+    last update is applied."""
+    wait_until(moved, what=what)
+    wait_until(lambda: not layer.dragging, what="the drag's end reaching the server")
+    return wait_until(lambda: feature_goal_applied(app), what="the drag's last update applied")
 
 
 def wait_unchanged(read, window_s: float, what: str, timeout: float = UI_TIMEOUT_S):

@@ -10,8 +10,10 @@ import numpy as np
 
 
 def pack_step(scalars: tuple, arrays: tuple) -> tuple:
-    """`StepRecord.pack` from its values in `StepRecord._SCALARS` and `_ARRAYS` order (float64 arrays or None),
-    without the record: the loop packs each step this way."""
+    """A step record in the compact form the loop queues to the recorder (`StepRecord.unpack` reads it): its
+    values in `StepRecord._SCALARS` and `_ARRAYS` order, the arrays (float64, or None) in one buffer, since
+    pickling many small arrays costs the loop several times more. The loop packs each step straight from the
+    session, without building the record."""
     shapes = tuple([None if a is None else a.shape for a in arrays])
     return (*scalars, shapes, np.concatenate([a for a in arrays if a is not None], axis=None).tobytes())
 
@@ -61,13 +63,6 @@ class StepRecord:
     _SCALARS = ("step", "t", "mode", "run_state", "qp_status", "orientation_error", "feature_error", "momentum_norm",
                 "momentum_residual", "min_distance", "step_ms", "relaxed", "active_pairs", "sim", "prediction_gap",
                 "camera_message")
-
-    def pack(self) -> tuple:
-        """A compact form for the queue to the recorder: the arrays in one float64 buffer (pickling a dataclass
-        of many small arrays costs the loop several times more)."""
-        return pack_step(tuple(getattr(self, k) for k in self._SCALARS),
-                         tuple(None if (a := getattr(self, k)) is None else np.asarray(a, dtype=float)
-                               for k in self._ARRAYS))
 
     @classmethod
     def unpack(cls, packed: tuple) -> StepRecord:
