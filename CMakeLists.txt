@@ -40,28 +40,31 @@ find_package(coal CONFIG REQUIRED)
 
 include(cmake/daqp.cmake)
 
+# The model layer every module shares (app/model/*.cpp, beside the Python they mirror): the one model loader and the
+# one capsule structure.
+add_library(orbit_model STATIC app/model/robot_model.cpp app/model/capsules.cpp)
+target_include_directories(orbit_model PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}")
+target_compile_definitions(orbit_model PUBLIC COAL_DISABLE_HPP_FCL_WARNINGS)
+target_link_libraries(orbit_model PUBLIC pinocchio::pinocchio coal::coal)
+set_target_properties(orbit_model PROPERTIES CXX_VISIBILITY_PRESET hidden)
+
 # orbit_add_module(<target> <package dir, e.g. app/control> <sources...>): one nanobind module linked against
-# Pinocchio, coal and daqp, installed beside the Python it mirrors (import name app.<...>.<target>).
+# the model layer, Pinocchio, coal and daqp, installed beside the Python it mirrors (import name app.<...>.<target>).
+# NOMINSIZE everywhere, or nanobind builds the Eigen/Pinocchio code with -Os.
 function(orbit_add_module target dest)
-  nanobind_add_module(${target} NB_STATIC ${ARGN})
-  target_include_directories(${target} PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}")
-  target_compile_definitions(${target} PRIVATE COAL_DISABLE_HPP_FCL_WARNINGS)
-  target_link_libraries(${target} PRIVATE pinocchio::pinocchio coal::coal daqp_c)
+  nanobind_add_module(${target} NB_STATIC NOMINSIZE ${ARGN})
+  target_link_libraries(${target} PRIVATE orbit_model daqp_c)
   # The shared libraries stay in the venv's cmeel.prefix: point the loader there (the module is built for this venv).
   set_target_properties(${target} PROPERTIES INSTALL_RPATH "${ORBIT_CMEEL}/lib" BUILD_RPATH "${ORBIT_CMEEL}/lib")
   install(TARGETS ${target} LIBRARY DESTINATION "${dest}")
 endfunction()
 
-orbit_add_module(_core app/control NOMINSIZE
-  app/control/_core.cpp
-  app/control/controller.cpp
-  app/control/hierarchy.cpp
-)
+# The controller (app/control/controller.py and the units it is made of).
+orbit_add_module(_core app/control app/control/_core.cpp app/control/controller.cpp app/control/hierarchy.cpp)
 
-# The kinematic simulation's base solve and the runner's per-step bookkeeping (app/sim/kinematic.py,
-# app/runner/metrics.py): NOMINSIZE, or nanobind builds the Eigen/Pinocchio code with -Os.
-orbit_add_module(_sim_core app/sim NOMINSIZE
-  app/sim/_sim_core.cpp
-  app/sim/kinematic.cpp
-  app/runner/metrics.cpp
-)
+# The kinematic simulation's base solve (app/sim/kinematic.py).
+orbit_add_module(_sim_core app/sim app/sim/_sim_core.cpp app/sim/kinematic.cpp)
+
+# The runner's per-step bookkeeping (app/runner/metrics.py).
+orbit_add_module(_metrics_core app/runner app/runner/_metrics_core.cpp app/runner/metrics.cpp)
+include(cmake/planner.cmake)

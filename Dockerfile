@@ -8,6 +8,10 @@ COPY . .
 RUN make .venv/.installed
 ENV PATH=/opt/orbit-teleop/.venv/bin:$PATH
 EXPOSE 8080
-# Inside a container the app must listen on every interface to be reachable through the published port;
-# `serve` warns that anyone who can reach it can drive the robot. Run: docker run -p 8080:8080 orbit-teleop
+# Inside a container the app listens on every interface, to be reachable through the published port, and so asks
+# for a token: give it in the environment (a command line shows in `docker inspect`), or read the random one the
+# log prints. `docker stop` sends SIGTERM: the open recording is closed with its index well within its 10 s.
+#   docker run -p 8080:8080 -e ORBIT_TELEOP_TOKEN=<at least 16 characters> -v $PWD/sessions:/opt/orbit-teleop/sessions \
+#     orbit-teleop
+# then open http://localhost:8080/?token=<the token>
 CMD ["orbit-teleop", "serve", "--host", "0.0.0.0", "--port", "8080"]

@@ -4,19 +4,25 @@ VENV := .venv
 BIN := $(VENV)/bin
 DEPS := $(VENV)/.deps
 STAMP := $(VENV)/.installed
+MODULES := $(VENV)/.modules
 # The compiled core's sources: editing one rebuilds the core (incrementally, in build/) on the next make.
 CORE_SOURCES := CMakeLists.txt $(wildcard cmake/*.cmake) $(shell find app -name '*.cpp' -o -name '*.hpp' -o -name '*.h')
 
-.PHONY: run scenario test lint bench capsules clean
+.PHONY: run scenario test lint bench capsules clean FORCE
 
 $(DEPS): requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --upgrade --quiet pip
 	$(BIN)/python -m pip install --quiet -r requirements.lock
+	$(BIN)/python -m pip install --quiet --no-deps -r requirements-nodeps.lock
 	touch $(DEPS)
 
+# The editable install maps every Python module to its file: a module added, moved or removed reinstalls (seconds).
+$(MODULES): FORCE
+	@mkdir -p $(VENV); find app -name '*.py' | sort > $@.new; cmp -s $@.new $@ || mv $@.new $@; rm -f $@.new
+
 # Needs a C++17 compiler (g++ or clang++); a failed build stops here, naming what is missing.
-$(STAMP): $(DEPS) pyproject.toml $(CORE_SOURCES)
+$(STAMP): $(DEPS) pyproject.toml $(CORE_SOURCES) $(MODULES)
 	$(BIN)/python -m pip install --quiet --no-build-isolation --no-deps -e .
 	touch $(STAMP)
 
@@ -29,8 +35,10 @@ SCENARIO ?= scenarios/g1_yaw_90.toml
 scenario: $(STAMP)
 	$(BIN)/orbit-teleop run $(SCENARIO) --out runs/$(basename $(notdir $(SCENARIO)))
 
+# ruff, the layer contract (pyproject.toml [tool.importlinter]), then the suite.
 test: $(STAMP)
-	$(BIN)/ruff check app tests
+	$(BIN)/ruff check app tests examples
+	$(BIN)/lint-imports --no-cache
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)

@@ -1,9 +1,9 @@
-"""`orbit-teleop`: the command line. Bad input exits with code 2 and a message naming the problem."""
+"""`orbit-teleop`: the command line, its parser and dispatch; each command's work lives in its package. Bad input
+exits with code 2 and a message naming the problem."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -12,163 +12,31 @@ from app.config.errors import ConfigError
 EXIT_BAD_INPUT = 2
 
 
+def _warn(message: str) -> None:
+    print(f"orbit-teleop: warning: {message}", file=sys.stderr)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    from app.config.scenario import load_scenario
-    from app.runner.run import ScenarioRunner, write_outputs
+    from app.runner.command import run_command
 
-    scenario = load_scenario(args.scenario, args.set)
-    if args.compare_dynamics and scenario.sim != "kinematic":
-        raise ConfigError("--compare-dynamics", 'runs the scenario kinematically first: it needs sim = "kinematic"')
-    runner = ScenarioRunner(scenario)
-    writer = None
-    if args.record:
-        from app.record.mcap_file import SessionWriter
-        from app.record.metadata import session_metadata
-
-        meta = session_metadata("scenario", runner.robot.config, scenario.data, scenario.settings,
-                                scenario_name=scenario.name)
-        try:
-            writer = SessionWriter(args.record, meta)
-        except OSError as e:
-            raise ConfigError("--record", f"cannot write {args.record}: {e.strerror or e}") from None
-    width = 30
-
-    terminal = sys.stderr.isatty()
-
-    def progress(k: int, n: int) -> None:
-        """A bar redrawn every 1 % on a terminal; in a log (CI, a pipe), one line every 10 %."""
-        if args.quiet or (k % max(1, n // (100 if terminal else 10)) and k != n):
-            return
-        done = int(width * k / n)
-        line = f"  {scenario.name} [{'#' * done}{'.' * (width - done)}] {100 * k // n:3d}%"
-        if terminal:
-            print(f"\r{line}", end="\n" if k == n else "", file=sys.stderr, flush=True)
-        else:
-            print(line, file=sys.stderr, flush=True)
-
-    try:
-        result = runner.run(progress, observer=writer.step if writer else None)
-    finally:
-        if writer is not None:
-            writer.close()
-    if args.compare_dynamics:
-        from app.runner.compare import compare_dynamics
-
-        result.summary.update(compare_dynamics(runner.robot, result.q, result.v, scenario.dt, scenario.physics_dt,
-                                                     scenario.core))
-    try:
-        write_outputs(result, Path(args.out))
-    except OSError as e:
-        raise ConfigError("--out", f"cannot write {args.out}: {e.strerror or e}") from None
-    s = result.summary
-    if "final_orientation_error_deg" in s:
-        err = f"orientation error {s['final_orientation_error_deg']:.3f} deg"
-    else:
-        err = f"feature error {s['final_feature_error']:.2e} (from {s['initial_feature_error']:.2e})"
-    print(
-        f"{scenario.name}: {err} after {s['duration_s']:g} s | min distance {s['min_capsule_distance_m'] * 1e3:.1f} mm"
-        f" (d_s {s['safety_margin_m'] * 1e3:.0f}) | |Av| max {s['max_momentum_residual']:.1e} | qp failures "
-        f"{s['qp_failures']} | relaxations {s['constraint_relaxations']} | step {s['step_time_ms_median']:.3f} ms"
-        f" median -> {args.out}"
-    )
-    if "kinematic_dynamic_gap_deg" in s:
-        print(f"  dynamics: kinematic/dynamic base gap {s['kinematic_dynamic_gap_deg']:.1e} deg at the end | momentum"
-              f" drift {s['dynamic_linear_momentum_drift']:.1e} kg m/s, {s['dynamic_angular_momentum_drift']:.1e}"
-              f" kg m^2/s")
-    if s.get("features_lost"):
-        print(f"  camera: {'; '.join(s['features_lost'])} ({s['features_lost_steps']} steps held)")
-    return 0
+    return run_command(args.scenario, args.set, args.out, args.record, args.compare_dynamics, args.quiet)
 
 
 def _cmd_gaits(args: argparse.Namespace) -> int:
-    from app.gaits.library import library_path, markdown_table, table_rows, write_library
-    from app.gaits.optimize import GaitSearch, optimize_gait
-    from app.model.robot_model import RobotModel
+    from app.tools.gait_search import search_library
 
-    robot = RobotModel.load(args.robot)
-    joints = robot.config.gait_joints
-    if not joints:
-        raise ConfigError("gaits.joints", f"{args.robot}'s robot.toml names no joints for its gaits")
-    for j in joints:
-        if j not in robot.joint_names:
-            raise ConfigError("gaits.joints", f"no joint named {j!r} in {args.robot}")
-    from app.config.fields import check_float
-
-    seeds = int(check_float("--seeds", args.seeds, minimum=1, maximum=100))
-    iterations = int(check_float("--iterations", args.iterations, minimum=1, maximum=10_000))
-    d_s = check_float("--d-s", args.d_s, minimum=0.0, maximum=0.5)
-    search = GaitSearch(joints=joints, seeds=seeds, max_iterations=iterations, d_s=d_s)
-    gaits = []
-    for axis in range(3):
-        for direction in (1, -1):
-            try:
-                gaits.append(optimize_gait(robot, axis, direction, search, periods=robot.config.gait_periods,
-                                           log=lambda m: print(m, file=sys.stderr, flush=True)))
-            except RuntimeError as e:
-                raise ConfigError("gaits", f"{e}: try more --seeds or --iterations, a smaller --d-s, or other "
-                                           f"[gaits] joints") from None
-    print(markdown_table(table_rows(gaits, robot)))
-    if not args.dry_run:
-        path = library_path(robot)
-        write_library(path, robot, gaits, f"orbit-teleop gaits {args.robot} --seeds {args.seeds} --iterations "
-                                          f"{args.iterations} --d-s {args.d_s}")
+    table, path = search_library(args.robot, args.seeds, args.iterations, args.d_s, write=not args.dry_run,
+                                 log=lambda m: print(m, file=sys.stderr, flush=True))
+    print(table)
+    if path is not None:
         print(f"wrote {path}", file=sys.stderr)
     return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    if args.set and args.sweep:
-        raise ConfigError("--set", "bench --sweep times its own 20 variants: --set applies to the other benchmarks")
-    if args.set:  # checked on the scenario every benchmark runs, before anything runs
-        from app.config.robot import ROBOT_MODELS_DIR
-        from app.config.scenario import load_scenario
+    from app.bench.command import bench_command
 
-        load_scenario(ROBOT_MODELS_DIR.parent / "scenarios" / "g1_yaw_90.toml", [*args.set, f'robot="{args.robot}"'])
-    if args.dynamics:
-        from app.bench_dynamics import run_dynamics_benchmark
-        from app.config.fields import check_float
-        from app.config.robot import load_robot_config
-
-        load_robot_config(args.robot)
-        seconds = check_float("--seconds", args.seconds, minimum=1.0, maximum=600.0)
-        report = run_dynamics_benchmark(seconds=seconds, robot=args.robot, overrides=args.set)
-        if args.json:
-            print(json.dumps(report, indent=2))
-        return 0
-    if args.sweep:
-        from app.sweep.bench import ROUNDS, run_sweep_benchmark
-
-        report = run_sweep_benchmark(rounds=_rounds(args.rounds, ROUNDS))
-        if args.json:
-            print(json.dumps(report, indent=2))
-        return 0
-    if args.loop:
-        from app.bench_loop import run_loop_benchmark
-        from app.config.fields import check_float
-        from app.config.robot import load_robot_config
-
-        load_robot_config(args.robot)
-        seconds = check_float("--seconds", args.seconds, minimum=2.0, maximum=600.0)
-        rates = [check_float("--rates", r, minimum=1.0, maximum=2000.0) for r in args.rates]
-        report = run_loop_benchmark(seconds=seconds, robot=args.robot, rates=rates, browser=not args.no_browser,
-                                    overrides=tuple(args.set))
-        if args.json:
-            print(json.dumps(report, indent=2))
-        return 0
-    from app.bench import RATIO_ROUNDS, run_benchmark
-
-    report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends,
-                           rounds=_rounds(args.rounds, RATIO_ROUNDS),
-                           overrides=args.set)
-    if args.json:
-        print(json.dumps(report, indent=2))
-    return 0
-
-
-def _rounds(given: int | None, default: int) -> int:
-    if given is not None and given < 1:
-        raise ConfigError("--rounds", f"at least 1, got {given}")
-    return default if given is None else given
+    return bench_command(args)
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -183,204 +51,72 @@ def _cmd_sweep_report(args: argparse.Namespace) -> int:
     return cmd_sweep_report(args)
 
 
-LOOPBACK = ("127.0.0.1", "localhost", "::1")
-
-
-def _check_port_free(host: str, port: int) -> None:
-    """viser would silently move to the next free port: a bookmarked address must not reach another server.
-    SO_REUSEADDR, as the server itself binds: connections of a server just stopped, lingering in TIME_WAIT for a
-    minute, do not make the port busy (restarting the app right away failed without it); a listener does."""
-    import socket
-
-    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((host, port))
-        except OSError as e:
-            raise ConfigError("--port", f"cannot listen on {host}:{port}: {e.strerror or e}") from None
-
-
-def _stop_on_sigterm() -> None:
-    """`kill`, systemd and docker stop send SIGTERM: shut down as on Ctrl-C, so the loop and recorder stop and the
-    recording is closed."""
-    import signal
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, handler)
-
-
 def _cmd_serve(args: argparse.Namespace) -> int:
-    from app.server.loop import LoopSpec, check_speed
-    from app.ui.app import TeleopApp
+    from app.ui.serve import serve
 
-    check_speed(args.speed)
-    if not 0 < args.port < 65536:
-        raise ConfigError("--port", f"must be in 1..65535, got {args.port}")
-    record_dir = Path(args.record_dir or "sessions")
-    try:
-        record_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ConfigError("--record-dir", f"cannot create {record_dir}: {e.strerror or e}") from None
-    record_path = None
-    if args.record_dir:
-        from app.record.recorder import recording_name
-
-        record_path = str(record_dir / recording_name(""))
-        print(f"orbit-teleop: recording to {record_path}", file=sys.stderr)
-    spec = LoopSpec(robot=args.robot, scenario=args.scenario, overrides=tuple(args.set), speed=args.speed,
-                    record_dir=str(record_dir), record_path=record_path)
-    if args.host not in LOOPBACK:
-        print(f"orbit-teleop: warning: serving on {args.host}: anyone who can reach this address on the network "
-              "can drive the robot", file=sys.stderr)
-    print(f"orbit-teleop: starting {args.robot} ...", file=sys.stderr, flush=True)
-    return _serve_until_stopped(lambda: TeleopApp(spec, host=args.host, port=args.port), args.host, args.port,
-                                "(paused at q_d: take control, set a target, press Start; Ctrl-C quits)")
-
-
-def _serve_until_stopped(make_app, host: str, port: int, hint: str) -> int:
-    """Starts a browser app on a port known to be free, prints its address, and closes it on Ctrl-C or SIGTERM."""
-    _check_port_free(host, port)
-    _stop_on_sigterm()
-    try:
-        app = make_app()
-    except OSError as e:
-        raise ConfigError("--port", f"cannot listen on {host}:{port}: {e.strerror or e}") from None
-    print(f"orbit-teleop: open {app.url} {hint}", flush=True)
-    try:
-        app.wait_closed()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        app.close()
-    return 0
-
-
-def _read_recording(path: str, doing: str):
-    """A recording for a command; a file that is not one is a ConfigError, an incomplete one a warning."""
-    from app.record.mcap_file import RecordingError, read_recording
-
-    try:
-        rec = read_recording(path)
-    except RecordingError as e:
-        raise ConfigError("FILE", str(e)) from None
-    if not rec.complete:
-        print(f"orbit-teleop: warning: {path}: {rec.problem}; {doing} what is readable", file=sys.stderr)
-    return rec
-
-
-def _recording_name(rec) -> str:
-    return rec.metadata.get("scenario_name") or rec.metadata.get("kind", "recording")
+    return serve(args.robot, args.scenario, args.host, args.port, args.speed, args.set, args.record_dir, args.token,
+                 args.no_token)
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from app.record.mcap_file import RecordingError
-    from app.record.verify import verify
+    from app.record.mcap_file import RecordingError, open_recording
 
-    rec = _read_recording(args.file, "verifying" if args.verify else "replaying")
+    rec = open_recording(args.file, "verifying" if args.verify else "replaying", _warn)
     if not args.verify:
-        return _replay_in_browser(rec, args)
+        from app.ui.serve import serve_replay
+
+        return serve_replay(rec, args.file, args.host, args.port, args.token, args.no_token)
+    from app.verify import verify
+
     try:
         result = verify(rec)
     except RecordingError as e:
         raise ConfigError("FILE", f"{args.file}: cannot verify: {e}") from None
-    print(f"{args.file}: {_recording_name(rec)} on {rec.metadata.get('robot')}, {len(rec.steps)} steps, "
+    name = rec.metadata.get("scenario_name") or rec.metadata.get("kind", "recording")
+    print(f"{args.file}: {name} on {rec.metadata.get('robot')}, {len(rec.steps)} steps, "
           f"{len(rec.commands)} commands: {result.describe()}")
     return 0 if result.identical else 1
 
 
-def _replay_in_browser(rec, args: argparse.Namespace) -> int:
-    from app.ui.replay import ReplayApp
-
-    if not rec.steps:
-        raise ConfigError("FILE", f"{args.file} holds no control steps to replay")
-    if args.host not in LOOPBACK:
-        print(f"orbit-teleop: warning: serving the replay on {args.host}", file=sys.stderr)
-    return _serve_until_stopped(lambda: ReplayApp(rec, host=args.host, port=args.port), args.host, args.port,
-                                f"to replay {args.file} (Ctrl-C quits)")
-
-
 def _cmd_recover(args: argparse.Namespace) -> int:
-    """Rewrites a damaged file in place with its index; the damaged original is kept beside it (the reader may
-    not see everything a specialised tool could still get out of it)."""
-    import os
-    import shutil
-    import tempfile
+    from app.record.recover import recover_in_place
 
-    from app.record.mcap_file import RecordingError, read_recording, rewrite
-
-    path = Path(args.file)
-    try:
-        rec = read_recording(path)
-    except RecordingError as e:
-        raise ConfigError("FILE", str(e)) from None
-    if rec.complete:
-        print(f"{path}: {len(rec.steps)} steps, {len(rec.commands)} commands: complete, with its index; left as it is")
-        return 0
-    if not rec.steps and not rec.commands:
-        raise ConfigError("FILE", f"{path}: nothing readable to recover ({rec.problem}); the file is left as it is")
-    backup = path.with_name(f"{path.stem}.damaged{path.suffix}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".mcap", dir=path.parent)
-    os.close(fd)
-    try:
-        rewrite(rec, tmp)
-        shutil.copymode(path, tmp)
-        shutil.copy2(path, backup)
-        os.replace(tmp, path)
-    except OSError as e:
-        raise ConfigError("FILE", f"cannot rewrite {path}: {e.strerror or e}") from None
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    print(f"{path}: {len(rec.steps)} steps, {len(rec.commands)} commands recovered ({rec.problem}); rewritten with "
-          f"its index, the damaged original kept as {backup}")
+    print(recover_in_place(args.file))
     return 0
-
-
-def _html_window(args: argparse.Namespace, end_s: float) -> tuple[float, float, float]:
-    """The 3D replay's rate and time range, checked before anything is written; each error names its option."""
-    from app.config.fields import check_float
-
-    given = [name for name, value in (("--html-rate", args.html_rate), ("--html-from", args.html_from),
-                                      ("--html-to", args.html_to)) if value is not None]
-    if given and not args.html:
-        raise ConfigError(given[0], "only with --html (the 3D replay)")
-    rate = check_float("--html-rate", 15.0 if args.html_rate is None else args.html_rate, positive=True,
-                       maximum=100.0)
-    start = check_float("--html-from", 0.0 if args.html_from is None else args.html_from, minimum=0.0)
-    if start >= end_s:
-        raise ConfigError("--html-from", f"{start:g} s is not before the end of the recording ({end_s:g} s)")
-    end = end_s if args.html_to is None else check_float("--html-to", args.html_to)
-    if end <= start:
-        raise ConfigError("--html-to", f"{end:g} s must be after --html-from ({start:g} s)")
-    return rate, start, min(end, end_s)
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
     from app.record.export import export
+    from app.record.mcap_file import open_recording
+    from app.ui.html_export import html_window, write_html_replay
 
-    rec = _read_recording(args.file, "exporting")
+    rec = open_recording(args.file, "exporting", _warn)
     if not rec.steps:
         raise ConfigError("FILE", f"{args.file} holds no control steps to export")
-    rate, start, end = _html_window(args, rec.steps[-1].t)
+    rate, start, end = html_window(args.html, args.html_rate, args.html_from, args.html_to, rec.steps[-1].t)
+    out = Path(args.out)
     try:
-        written = export(rec, Path(args.out))
+        written = export(rec, out)
         if args.html:
-            from app.ui.html_export import write_html_replay
-
-            written += write_html_replay(rec, Path(args.out) / "replay", rate_hz=rate, start_s=start, end_s=end)
+            written += write_html_replay(rec, out / "replay", rate_hz=rate, start_s=start, end_s=end)
     except OSError as e:
-        raise ConfigError("--out", f"cannot write {args.out}: {e.strerror or e}") from None
+        raise ConfigError("--out", f"cannot write {e.filename or args.out}: {e.strerror or e}") from None
     except RuntimeError as e:
         raise ConfigError("--html", str(e)) from None
     print(f"{args.file}: {len(rec.steps)} steps -> {len(written)} files in {args.out}")
-    if not args.html and (Path(args.out) / "replay").is_dir():
-        print(f"orbit-teleop: note: {Path(args.out) / 'replay'} is from an earlier export (--html rewrites it)",
-              file=sys.stderr)
+    if not args.html and (out / "replay").is_dir():
+        print(f"orbit-teleop: note: {out / 'replay'} is from an earlier export (--html rewrites it)", file=sys.stderr)
     if args.html:
-        print(f"3D replay: open {Path(args.out) / 'replay' / 'replay.html'} in a browser (it plays offline)")
+        print(f"3D replay: open {out / 'replay' / 'replay.html'} in a browser (it plays offline)")
     return 0
+
+
+def _token_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--token", default=None,
+                        help="the token a browser must present off loopback (default: ORBIT_TELEOP_TOKEN, else a "
+                             "random one, printed in the address); prefer the variable: a command line shows in ps")
+    parser.add_argument("--no-token", action="store_true",
+                        help="no token even off loopback (anyone who can reach the port can use the app)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -416,12 +152,18 @@ def build_parser() -> argparse.ArgumentParser:
                        help="time the dynamic simulation and the rendered camera instead (frames/s, x real time)")
     bench.add_argument("--sweep", action="store_true",
                        help="time a 20-variant sweep on Ray with 1 and 2 workers instead (speedup, Ray's overhead)")
-    bench.add_argument("--seconds", type=float, default=10.0,
-                       help="with --loop or --dynamics: simulated seconds per run")
+    bench.add_argument("--seconds", type=float, default=None,
+                       help="with --loop, --dynamics or --headless: simulated seconds per run (default 10; "
+                            "20 with --headless)")
     bench.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override a scenario key of every run, e.g. --set 'core=\"python\"' (the step benchmark "
                             "then still sets each measurement's own core, solver and controller)")
     bench.add_argument("--no-browser", action="store_true", help="with --loop: skip the runs with a browser")
+    bench.add_argument("--headless", action="store_true",
+                       help="where a headless run's step time goes instead, by part (controller, simulation step, "
+                            "momentum, bookkeeping, errors, the rest)")
+    bench.add_argument("--python-sim", action="store_true",
+                       help="with --headless: the simulation step and the bookkeeping on their Python references")
     bench.set_defaults(func=_cmd_bench)
 
     serve = sub.add_parser("serve", help="start the browser app: the robot, its controller and simulation")
@@ -435,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--record-dir", metavar="DIR",
                        help="record the whole session to DIR/session-<time>.mcap (without it, the Record button "
                             "writes to ./sessions)")
+    _token_options(serve)
     serve.set_defaults(func=_cmd_serve)
 
     replay = sub.add_parser("replay", help="play a recording in the browser, or --verify it by re-running it")
@@ -443,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--port", type=int, default=8080)
     replay.add_argument("--verify", action="store_true",
                         help="re-run the controller from the recorded commands and compare trajectories")
+    _token_options(replay)
     replay.set_defaults(func=_cmd_replay)
 
     export = sub.add_parser("export", help="CSV time series and PNG/SVG plots of a recording")
@@ -492,6 +236,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    # multiprocessing's resource tracker (started with this interpreter's warning options) removes what a killed
+    # process left in /dev/shm, and would warn that it did: the operator is told of the kill itself instead.
+    if "ignore::UserWarning:multiprocessing.resource_tracker" not in sys.warnoptions:
+        sys.warnoptions.append("ignore::UserWarning:multiprocessing.resource_tracker")
     if argv[:1] == ["capsules"]:  # the capsule tool has its own parser (and --help)
         from app.tools.capsule_fit import main as capsules_main
 

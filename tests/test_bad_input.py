@@ -141,7 +141,7 @@ def test_a_port_in_use_is_refused_but_a_just_stopped_server_is_not_in_the_way():
     minute long) are not: the app restarts on its port at once."""
     import socket
 
-    from app.cli import _check_port_free
+    from app.ui.serve import check_port_free as _check_port_free
 
     listener = socket.socket()
     listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

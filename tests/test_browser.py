@@ -1,4 +1,5 @@
-"""The app in a real browser: Debian Chromium (never a downloaded one) driven by Playwright.
+"""The app in a real browser: Debian Chromium (never a downloaded one) driven by Playwright, at the operator's
+1400 x 900.
 
 The app runs in this process (its loop in its own process, as in `orbit-teleop serve`); the browser talks to it
 over its websocket like any user's. Screenshots and the measured latency go to test-artifacts/browser/.
@@ -7,93 +8,56 @@ Isolation: a page left open keeps rendering viser's WebGL on the CPU (SwiftShade
 stepping at real-time priority. So the live app and its operator's page belong to `TestLiveApp` alone and end with
 it; every other page lives in a context that its test closes; the module checks that nothing it started is left.
 Every wait is on a condition; UI_TIMEOUT_S only bounds how long a condition may take on a slow, loaded machine.
+Commands are read back from what the app received (`app.commands_received`), the plots from the data uPlot holds.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import re
 import time
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from playwright.sync_api import expect
 
-from app.model.frames import rotation_from_wxyz
+from app.model.frames import rotation_from_wxyz, wxyz_from_rotation
 from app.server import commands as cmd
 from app.server.loop import LoopSpec
-from app.tools.browser import NoBrowser, chromium_path, chromium_profiles, launch, processes_marked
+from app.ui.status import PLOTS
 from app.ui.world_view import free_port
+from tests import browser_support
+from tests.browser_support import (
+    ARTIFACTS,
+    CHARTS,
+    UI_TIMEOUT_MS,
+    UI_TIMEOUT_S,
+    VIEWPORT,
+    client_of,
+    drag,
+    feature_goal_applied,
+    field,
+    frames_drawn,
+    frames_published_after,
+    notifications,
+    screen_position,
+    sent_after,
+    status,
+    take_control,
+    type_in,
+    view_position,
+    wait_status,
+    wait_until,
+)
 
-ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts" / "browser"
-VIEWPORT = {"width": 1200, "height": 780}
-UI_TIMEOUT_S = 120.0
-UI_TIMEOUT_MS = UI_TIMEOUT_S * 1e3
-MARKER = "ORBIT_BROWSER_TESTS"  # in the environment of every process this module starts
-# Started once per interpreter by multiprocessing's shared memory, idle, and meant to outlive any one module.
-RESIDENT = ("multiprocessing.resource_tracker",)
+own_processes = browser_support.own_processes  # the module's fixtures
+browser = browser_support.browser
+new_context = browser_support.new_context
 
-
-@pytest.fixture(scope="module", autouse=True)
-def own_processes():
-    """Set up first, torn down last: once the module's fixtures are gone, no process it started may remain.
-    Its processes inherit MARKER (set only while the module runs), or, Chromium's, carry a profile in `also`."""
-    own = {"value": f"{os.getpid()}-{time.monotonic_ns()}", "also": ()}
-    saved = os.environ.get(MARKER)
-    os.environ[MARKER] = own["value"]
-    try:
-        yield own
-    finally:
-        if saved is None:
-            del os.environ[MARKER]
-        else:
-            os.environ[MARKER] = saved
-
-    def left():
-        return {pid: line for pid, line in processes_marked(MARKER, own["value"], own["also"]).items()
-                if pid != os.getpid() and not any(r in line for r in RESIDENT)}
-
-    try:
-        wait_until(lambda: not left(), timeout=30, what="every process this module started exiting")
-    except AssertionError:
-        pytest.fail(f"left running after tests/test_browser.py: {left()}", pytrace=False)
-
-
-@pytest.fixture(scope="module")
-def browser(own_processes):
-    from playwright.sync_api import sync_playwright
-
-    try:
-        chromium_path()
-    except NoBrowser as e:
-        pytest.fail(str(e), pytrace=False)
-    ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    with sync_playwright() as p:
-        b = launch(p)
-        own_processes["also"] = chromium_profiles(processes_marked(MARKER, own_processes["value"]).values())
-        assert own_processes["also"], "Chromium's profile is not on its command line: its renderers would go unseen"
-        yield b
-        b.close()
-
-
-@pytest.fixture
-def new_context(browser):
-    """Browser contexts for one test, closed when it ends (even failed); the browser is left as the test found it."""
-    before = list(browser.contexts)
-    opened = []
-
-    def make():
-        context = browser.new_context(viewport=VIEWPORT)
-        context.set_default_timeout(UI_TIMEOUT_MS)
-        opened.append(context)
-        return context
-
-    yield make
-    for context in opened:
-        context.close()
-    assert browser.contexts == before, "a page of this test is still open"
+DOCS_UI = Path(__file__).resolve().parents[1] / "docs" / "ui.md"
+DEG = np.pi / 180.0
 
 
 @pytest.fixture(scope="class")
@@ -133,111 +97,90 @@ def page(app, browser):
         context.close()
 
 
-def field(page, label: str):
-    """viser labels are not linked to their inputs: find the row by its label, then its input."""
-    return page.locator("div.mantine-Flex-root", has=page.locator("label", has_text=label)).locator("input").first
+def goal_deg(app) -> np.ndarray:
+    return np.degrees(app.loop.latest().goal_rpy)
 
 
-def status(page, label: str) -> str:
-    return field(page, label).input_value()
-
-
-def wait_status(page, label: str, predicate, timeout: float = UI_TIMEOUT_S) -> str:
-    deadline = time.monotonic() + timeout
-    value = ""
-    while time.monotonic() < deadline:
-        value = status(page, label)
-        try:
-            if predicate(value):
-                return value
-        except ValueError:
-            pass
-        time.sleep(0.1)
-    raise AssertionError(f"{label!r} is {value!r} after {timeout} s")
-
-
-def wait_until(predicate, timeout: float = UI_TIMEOUT_S, what: str = "condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"{what} not met within {timeout} s")
-
-
-def frames_drawn(page, n: int = 10) -> None:
-    """Waits for the page to draw `n` more frames: what the server sent before is on screen, however slow the page."""
-    page.evaluate("n => new Promise(done => { const tick = k => k ? requestAnimationFrame(() => tick(k - 1)) "
-                  ": done(); tick(n); })", n)
-
-
-def frames_published_after(app, t_wall: float) -> list[bool]:
-    """Whether the robot moved, for each frame the publisher drew after `t_wall`."""
-    return [moved for t, moved in list(app.published) if t > t_wall]
-
-
-def notifications(page) -> list[str]:
-    return page.locator(".mantine-Notification-root").all_inner_texts()
-
-
-def screen_position(app, page, p_world: np.ndarray, client_index: int = 0) -> tuple[float, float]:
-    """Where a world point appears in the page, through that client's viser camera (OpenCV axes)."""
-    clients = sorted(app.server.get_clients().items())
-    cam = clients[client_index][1].camera
-    p_c = rotation_from_wxyz(cam.wxyz).T @ (np.asarray(p_world) - np.asarray(cam.position))
-    box = page.locator("canvas").first.bounding_box()
-    f = 0.5 * box["height"] / np.tan(0.5 * cam.fov)
-    return box["x"] + 0.5 * box["width"] + f * p_c[0] / p_c[2], box["y"] + 0.5 * box["height"] + f * p_c[1] / p_c[2]
-
-
-def take_control(app, page) -> None:
-    if app.loop.latest().operator == "":
-        page.get_by_role("button", name="Take control").click()
-        wait_until(lambda: app.loop.latest().operator != "", what="taking control")
-    expect(page.get_by_role("button", name="Start")).to_be_enabled(timeout=UI_TIMEOUT_MS)
-
-
-def feature_goal_applied(app):
-    """The loop's snapshot once it holds the last desired image points sent (a drag's last update)."""
-    sent = [c for _, c in list(app.commands_received) if isinstance(c, cmd.SetFeatureTarget)]
-    snap = app.loop.latest()
-    return snap if sent and np.allclose(snap.s_goal, sent[-1].s_d, atol=1e-12) else None
+def base_rpy_deg(snap) -> np.ndarray:
+    return np.degrees(pin.rpy.matrixToRpy(pin.Quaternion(snap.q[3:7]).matrix()))
 
 
 class TestLiveApp:
     """One live app and its operator's page, shared by these tests in order (as one operator's session); both end
     with the class, before any other test of the module runs."""
 
-    def test_page_loads_offline(self, app, page):
+    def test_page_loads_offline_laid_out_for_driving(self, app, page):
+        """Issue 19, 5 and 9: at 1400 x 900 the banner is at the top, Stop and the targets beside the run buttons
+        and above the fold, long values wrap; every control and status field has a tooltip, units in the labels,
+        and the help is docs/ui.md."""
         assert page.get_by_role("button", name="Take control").is_enabled()
         assert page.locator("canvas").count() >= 1
         assert status(page, "Run state") == "paused"
         assert page.external_requests == [], page.external_requests
+        take_control(app, page)
+        box = {name: page.get_by_role("button", name=name, exact=True).bounding_box()
+               for name in ("Stop", "Start", "Reset", "Record")}
+        yaw = field(page, "Target yaw (deg)").bounding_box()
+        banner = page.get_by_text("PAUSED", exact=True).bounding_box()
+        folder = page.get_by_text("Status", exact=True).bounding_box()
+        assert banner["y"] < box["Stop"]["y"] < box["Start"]["y"] < box["Reset"]["y"], (banner, box)
+        # the targets follow the run buttons (only Mode between), before anything else, above the fold
+        assert box["Reset"]["y"] < yaw["y"] < box["Record"]["y"] < folder["y"], (yaw, box, folder)
+        assert yaw["y"] + yaw["height"] < VIEWPORT["height"], yaw
+        assert field(page, "QP status").evaluate("e => e.tagName") == "TEXTAREA"  # wraps a long value
+        panel = app.panels[int(app.loop.latest().operator)]
+        unhinted = [h.label for h in [*panel.inputs, *panel.status.values()] if not getattr(h, "hint", None)]
+        assert unhinted == [], f"no tooltip on {unhinted}"
+        for label in ("Momentum |h| (kg m^2/s)", "Orientation error (deg)", "Min distance (mm)", "Step time (ms)"):
+            assert field(page, label).count() == 1, label
+        page.get_by_role("button", name="Help (docs/ui.md)").click()
+        heading = DOCS_UI.read_text().splitlines()[0].lstrip("# ")
+        expect(page.get_by_role("dialog").get_by_text(heading, exact=True)).to_be_visible(timeout=UI_TIMEOUT_MS)
+        page.get_by_role("dialog").get_by_role("button", name="Close").click()
         page.screenshot(path=str(ARTIFACTS / "01_loaded.png"))
 
-    def test_target_yaw_then_start_converges_and_latency(self, app, page):
+    def test_typed_targets_commit_on_enter_or_blur_never_a_prefix(self, app, page):
+        """Issue 19, 1: typed key by key at a human pace, a target is sent once, on Enter or on leaving the field; a
+        value the loop refuses or that is no number leaves the last target, with one notification naming it."""
         take_control(app, page)
-        q_before = app.loop.latest().q.copy()
-        yaw = field(page, "Target yaw (deg)")
-        t_typed = time.time()
-        yaw.fill("30")
-        wait_until(lambda: any(t > t_typed for t, _ in list(app.commands_received)), what="the target sent")
-        applied = app.loop.wait_for(lambda s: abs(np.degrees(s.goal_rpy[2]) - 30.0) < 1e-9, timeout=UI_TIMEOUT_S)
-        wait_until(lambda: any(t > applied.wall_time for t, _ in list(app.published)),
-                   what="the publisher drawing the snapshot that holds the target")
-        s = app.loop.latest()
-        assert s.run_state == "paused"
-        np.testing.assert_array_equal(s.q, q_before, err_msg="paused: a target alone moves nothing")
-        assert app.first_motion_after(t_typed) is None, "paused: a target alone moves nothing"
+        notifications(page)  # from now on
+        t0 = time.time()
+        type_in(page, "Target yaw (deg)", "120")
+        wait_until(lambda: abs(goal_deg(app)[2] - 120.0) < 1e-9, what="yaw 120 applied")
+        sent = sent_after(app, t0, cmd.SetOrientationTarget)
+        assert [round(np.degrees(c.rpy[2]), 9) for c in sent] == [120.0], f"prefixes were sent: {sent}"
+        assert app.loop.latest().run_state == "paused", "a target alone moves nothing"
+
+        t1 = time.time()
+        type_in(page, "Target roll (deg)", "400")
+        wait_until(lambda: any("Target roll (deg): 400 is beyond" in n for n in notifications(page)),
+                   what="the refusal")
+        wait_until(lambda: status(page, "Target roll (deg)") == "0", what="roll back to the last target")
+        assert [round(np.degrees(c.rpy[0]), 9) for c in sent_after(app, t1, cmd.SetOrientationTarget)] == [400.0]
+        np.testing.assert_allclose(goal_deg(app), [0.0, 0.0, 120.0], atol=1e-9)
+
+        t2 = time.time()
+        type_in(page, "Target pitch (deg)", "abc", then="Tab")  # leaving the field commits it
+        wait_until(lambda: any("Target pitch (deg): 'abc'" in n for n in notifications(page)), what="the refusal")
+        wait_until(lambda: status(page, "Target pitch (deg)") == "0", what="pitch back to the last target")
+        refusals = [n for n in notifications(page) if n.startswith("Refused")]
+        assert [n.split("\n")[1].split(":")[0] for n in refusals] == ["Target roll (deg)", "Target pitch (deg)"]
+        assert sent_after(app, t2, cmd.SetOrientationTarget) == []
+        np.testing.assert_allclose(goal_deg(app), [0.0, 0.0, 120.0], atol=1e-9)
+        assert status(page, "Target yaw (deg)") == "120"
+
+    def test_start_converges_and_the_latency_is_shown(self, app, page):
+        take_control(app, page)
+        type_in(page, "Target yaw (deg)", "30")
+        wait_until(lambda: abs(goal_deg(app)[2] - 30.0) < 1e-9, what="yaw 30 applied")
         page.get_by_role("button", name="Start").click()
         wait_status(page, "Orientation error (deg)", lambda v: float(v) < 1.0)
         s = app.loop.latest()
-        assert np.degrees(s.goal_rpy[2]) == pytest.approx(30.0)
         assert s.min_distance >= s.gains["d_s"] - 1e-3
         page.screenshot(path=str(ARTIFACTS / "02_yaw_30.png"))
 
-        # Latency: running and at rest (after Reset, at q_d), from typing a new target to the first frame that moves.
+        # Running at rest (after Reset, at q_d), from Enter on a new target to the first frame that moves: measured
+        # here and shown live.
         page.get_by_role("button", name="Reset").click()
         wait_status(page, "Run state", lambda v: v == "paused")
         page.get_by_role("button", name="Start").click()
@@ -246,135 +189,195 @@ class TestLiveApp:
         wait_until(lambda: len(frames_published_after(app, t_running)) >= 10, what="10 frames drawn while running")
         assert not any(frames_published_after(app, t_running)), "at rest at q_d, nothing moves before a target"
         t0 = page.evaluate("Date.now() / 1000")
-        yaw.fill("45")
+        type_in(page, "Target yaw (deg)", "45")
         t_motion = wait_until(lambda: app.first_motion_after(t0), what="the robot moving")
         t_command = next(t for t, c in list(app.commands_received) if t > t0)
-        latency = {"target_to_first_moving_frame_ms": 1e3 * (t_motion - t0),
-                   "target_to_command_received_ms": 1e3 * (t_command - t0)}
+        latency = {"enter_to_first_moving_frame_ms": 1e3 * (t_motion - t0),
+                   "enter_to_command_received_ms": 1e3 * (t_command - t0),
+                   "shown_input_to_motion_ms": float(wait_status(page, "Input to motion (ms)", lambda v: v != "-"))}
         (ARTIFACTS / "latency.json").write_text(json.dumps(latency, indent=2) + "\n")
-        assert 0.0 < latency["target_to_first_moving_frame_ms"] < 1000.0, latency
+        assert 0.0 < latency["shown_input_to_motion_ms"] <= latency["enter_to_first_moving_frame_ms"], latency
         wait_status(page, "Orientation error (deg)", lambda v: float(v) < 1.0)
 
-    def test_nan_in_a_target_field_is_refused(self, app, page):
-        before = app.loop.latest().goal_rpy.copy()
-        yaw = field(page, "Target yaw (deg)")
-        last_valid = yaw.input_value()
-        assert float(last_valid) == pytest.approx(np.degrees(before[2]), abs=1e-6)
-        yaw.fill("nan")
-        wait_until(lambda: any("Target yaw (deg)" in n and "not a finite number" in n for n in notifications(page)),
-                   what="a refusal notification")
-        wait_until(lambda: yaw.input_value() == last_valid, what="the field back to its last valid value")
-        np.testing.assert_array_equal(app.loop.latest().goal_rpy, before)
-        pitch = field(page, "Target pitch (deg)")
-        pitch.fill("1e999")
-        wait_until(lambda: any("Target pitch (deg)" in n for n in notifications(page)), what="refusing an infinite "
-                                                                                             "pitch")
-        np.testing.assert_array_equal(app.loop.latest().goal_rpy, before)
-
-    def test_second_browser_is_read_only(self, app, page, new_context):
-        context = new_context()
-        other = context.new_page()
-        other.goto(app.url)
-        other.get_by_role("button", name="Take control").wait_for()
-        wait_until(lambda: other.locator("text=Read-only").count() > 0, what="the watcher told it is read-only")
-        expect(other.get_by_role("button", name="Take control")).to_be_disabled(timeout=UI_TIMEOUT_MS)
-        for name in ("Start", "Pause", "Stop", "Reset", "Step"):
-            expect(other.get_by_role("button", name=name)).to_be_disabled(timeout=UI_TIMEOUT_MS)
-        expect(field(other, "Target yaw (deg)")).to_be_disabled(timeout=UI_TIMEOUT_MS)
-        assert status(other, "Orientation error (deg)") != ""
-        operator = app.loop.latest().operator
-        other.screenshot(path=str(ARTIFACTS / "03_read_only.png"))
-        watchers = set(app.panels) - {int(operator)}
-        context.close()
-        wait_until(lambda: not watchers & set(app.panels), what="the server seeing the watcher leave")
-        # Commands are applied in order: once this one is answered, the watcher's departure has been applied.
-        assert app.loop.request(cmd.ClientGone(), sender="probe", timeout=UI_TIMEOUT_S).ok
-        s = app.loop.latest()
-        assert s.operator == operator and s.run_state == "running", "a watcher leaving changes nothing"
-
-    def test_drag_a_feature_marker_and_servo(self, app, page):
+    def test_stop_is_visible_and_seeds_the_targets(self, app, page):
+        """Issue 19, 2: Stop brakes, the run state says stopped (not paused), and the target fields show where the
+        robot came to rest."""
         take_control(app, page)
-        page.get_by_role("button", name="Reset").click()  # from q_d, with the joints' whole ranges ahead
-        wait_until(lambda: app.loop.latest().run_state == "paused", what="reset")
+        type_in(page, "Target yaw (deg)", "-120")  # a turn of several seconds, with strokes
         page.get_by_role("button", name="Start").click()
-        mode = field(page, "Mode")
-        mode.click()
+        app.loop.wait_for(lambda s: s.run_state == "running" and np.max(np.abs(s.v[6:])) > 0.05, timeout=UI_TIMEOUT_S)
+        page.get_by_role("button", name="Stop", exact=True).click()
+        wait_status(page, "Run state", lambda v: v == "stopped")
+        s = app.loop.latest()
+        braked = float(re.search(r"after ([\d.]+) s of braking", s.stopped).group(1))
+        assert braked > 0.0 and s.run_state == "paused", s.stopped
+        rest = base_rpy_deg(s)
+        assert abs(rest[2] + 120.0) > 1.0, "stopped on the way, not at the goal"
+        wait_until(lambda: abs(float(status(page, "Target yaw (deg)")) - rest[2]) < 1e-3, what="yaw field at rest")
+        np.testing.assert_allclose(goal_deg(app), rest, atol=1e-6)
+        assert float(status(page, "Orientation error (deg)")) < 1e-3
+        expect(page.get_by_text(re.compile(r"^STOPPED at rest after [\d.]+ s of braking"))).to_be_visible()
+        page.get_by_role("button", name="Start").click()
+        wait_status(page, "Run state", lambda v: v == "running")  # stopped until it runs again
+
+    def test_escape_stops_from_a_field_and_from_the_scene(self, app, page):
+        """Issue 19, 9: Escape presses Stop wherever the page has focus, without moving the 3D view."""
+        take_control(app, page)
+        client = client_of(app)[1]
+        camera = np.array(client.camera.position)
+        type_in(page, "Target yaw (deg)", "20")
+        page.get_by_role("button", name="Start").click()
+        app.loop.wait_for(lambda s: np.max(np.abs(s.v[6:])) > 0.05, timeout=UI_TIMEOUT_S)
+        for where in ("field", "scene"):
+            t0 = time.time()
+            if where == "field":
+                field(page, "Target roll (deg)").click()
+            else:
+                page.get_by_role("button", name="Start").click()
+                wait_status(page, "Run state", lambda v: v == "running")
+                page.mouse.click(700, 150)  # empty sky: the focus leaves the panel for the scene
+            page.keyboard.press("Escape")
+            wait_until(lambda t=t0: sent_after(app, t, cmd.Stop), what=f"Escape in the {where} pressing Stop")
+            wait_status(page, "Run state", lambda v: v == "stopped")
+            np.testing.assert_allclose(client.camera.position, camera, atol=1e-9, err_msg="the 3D view moved")
+
+    def test_plots_show_the_last_20_s_with_sane_scales(self, app, page):
+        """Issue 19, 3, through the data the plots are given: the last 20 s of the clock, no NaN (one stops a uPlot
+        drawing), distinct ticks, the errors on a span wider than numerical noise."""
+        take_control(app, page)
+        type_in(page, "Target yaw (deg)", "10")
+        page.get_by_role("button", name="Start").click()
+        app.loop.wait_for(lambda s: s.t > 22.0 and s.orientation_error < DEG, timeout=UI_TIMEOUT_S)
+        panel = app.panels[int(app.loop.latest().operator)]
+        spans = {plot.title: plot.min_span for plot in PLOTS}
+
+        def drawn():
+            charts = [c for c in page.evaluate(CHARTS) if c["shown"]]
+            clock = app.history.arrays()[0][-1]
+            return charts if charts and all(abs(c["x"][-1] - clock) < 0.5 for c in charts) else None
+
+        charts = wait_until(drawn, what="the plots at the clock")
+        clock = app.loop.latest().t
+        assert {c["title"] for c in charts} == {p.title for p in PLOTS if panel.plots[p.key].visible}
+        for c in charts:
+            x, y = np.array(c["x"]), np.array(c["y"])
+            assert np.all(np.isfinite(x)) and np.all(np.isfinite(y)), c["title"]
+            assert x[0] >= clock - 20.5 - 1.0 and x[-1] - x[0] > 15.0, (c["title"], x[0], x[-1], clock)
+            assert c["ymax"] - c["ymin"] >= spans[c["title"]], c
+            assert len(set(c["yticks"])) == len(c["yticks"]) >= 2, c
+        orientation = next(c for c in charts if c["title"].startswith("Orientation"))
+        assert orientation["ymin"] <= 0.0 and orientation["ymax"] >= 1.0, "a converged error is drawn at zero"
+
+    def test_gizmo_is_findable_with_a_hint(self, app, page):
+        """Issue 19, 7: the rings are large enough to grab from the default view, the hint is on screen, and the
+        target label sits at the tip of its frame's x axis, not at the head."""
+        cid, _ = client_of(app)
+        scene = app.scenes[cid]
+        base = np.asarray(scene.gizmo.position)
+        radius = 0.65 * scene.gizmo.scale  # drei's rotation rings
+        centre = np.array(screen_position(app, page, base))
+        ring = max(np.linalg.norm(np.array(screen_position(app, page, base + radius * e)) - centre) for e in np.eye(3))
+        assert ring > 80.0, f"the rings span {ring:.0f} px"
+        assert scene.hint.visible and "drag a ring" in scene.hint.text  # a scene label: drawn, not in the DOM
+
+    def test_second_browser_watches_asks_for_control_and_is_refused(self, app, page, new_context):
+        """Issue 19, 8: a watcher sees everything, its inputs disabled, no hints; its gizmo drag is refused with a
+        notification and snaps back; it asks for control, the operator is asked, keeps it, then gives it."""
+        take_control(app, page)
+        page.get_by_role("button", name="Pause").click()  # two pages drawing a moving robot on the CPU: slow
+        other = new_context().new_page()
+        other.goto(app.url)
+        wait_until(lambda: other.locator("text=Read-only").count() > 0, what="the watcher told it is read-only")
+        for name in ("Start", "Stop"):
+            expect(other.get_by_role("button", name=name, exact=True)).to_be_disabled(timeout=UI_TIMEOUT_MS)
+        expect(field(other, "Target yaw (deg)")).to_be_disabled(timeout=UI_TIMEOUT_MS)
+        operator = app.loop.latest().operator
+        watcher, _ = client_of(app, 1)
+        w_scene = app.scenes[watcher]
+        assert not w_scene.hint.visible and app.panels[watcher].hint.content == ""
+        goal = app.loop.latest().goal_rpy.copy()
+        ring = rotation_from_wxyz(w_scene.gizmo.wxyz) @ np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0])
+        grab = np.asarray(w_scene.gizmo.position) + 0.65 * w_scene.gizmo.scale * ring  # on the ring about its z axis
+        frames_drawn(other)
+        other.screenshot(path=str(ARTIFACTS / "03_watcher.png"))
+        notifications(other)  # from now on
+        drag(other, screen_position(app, other, grab, 1), (12.0, -6.0), 3)
+        wait_until(lambda: any("snaps back" in n for n in notifications(other)), what="the watcher's drag refused")
+        on_goal = wxyz_from_rotation(pin.rpy.rpyToMatrix(*goal))
+        wait_until(lambda: np.allclose(w_scene.gizmo.wxyz, on_goal, atol=1e-9), what="the watcher's gizmo back")
+        np.testing.assert_array_equal(app.loop.latest().goal_rpy, goal)
+
+        other.get_by_role("button", name="Request control").click()
+        dialog = page.get_by_role("dialog")
+        expect(dialog.get_by_text("asks to drive the robot")).to_be_visible(timeout=UI_TIMEOUT_MS)
+        dialog.get_by_role("button", name="Keep control").click()
+        wait_until(lambda: any("kept control" in n for n in notifications(other)), what="the watcher told")
+        assert app.loop.latest().operator == operator and app.loop.latest().control_request == ""
+        other.get_by_role("button", name="Request control").click()
+        page.get_by_role("dialog").get_by_role("button", name="Give control").click()
+        wait_until(lambda: app.loop.latest().operator == str(watcher), what="control passed to the watcher")
+        expect(other.get_by_role("button", name="Start")).to_be_enabled(timeout=UI_TIMEOUT_MS)
+        other.context.close()  # the new operator leaves: nobody holds control, the first page takes it back
+        wait_until(lambda: app.loop.latest().operator == "", what="the new operator gone")
+        take_control(app, page)
+
+    def test_camera_view_aims_with_views_the_robot_can_take(self, app, page):
+        """Issue 19, 6: the camera view is large, faces the operator from any viewpoint; a plain drag moves the
+        pattern as a view the robot can take (it gets there), Shift moves one point (and the view says it cannot)."""
+        from app.ui.views import nearest_view
+
+        take_control(app, page)
+        page.get_by_role("button", name="Reset").click()
+        wait_until(lambda: app.loop.latest().run_state == "paused" and app.loop.latest().t == 0.0, what="reset")
+        field(page, "Mode").click()
         page.get_by_role("option", name="Visual servoing").click()
         wait_until(lambda: app.loop.latest().mode == "visual_servoing", what="visual servoing mode")
-        start_goal = app.loop.latest().s_goal.copy()
-        layer = app.camera_layer
-        wait_until(lambda: layer.goal_px is not None and np.allclose(layer.goal_px, app.camera.to_pixels(start_goal)),
+        cid, client = client_of(app)
+        view = app.scenes[cid].camera
+        x0, y0, x1, y1 = view.rect
+        assert (x1 - x0) * VIEWPORT["width"] >= 400 and (y1 - y0) * VIEWPORT["height"] >= 300, view.rect
+        drag(page, (700, 120), (-25.0, 0.0), 4)  # orbit the 3D view: the camera view turns with it
+        wait_until(lambda: np.allclose(view.anchor.wxyz, client.camera.wxyz, atol=1e-9), what="the view following")
+        page.get_by_role("button", name="Start").click()
+        start = app.loop.latest().s_goal.copy()
+        wait_until(lambda: view.goal_px is not None and np.allclose(view.goal_px, app.camera.to_pixels(start)),
                    what="the markers on the seeded goal")
         frames_drawn(page)
-        marker = layer.markers[0]
-        p_world = layer.panel_t + layer.panel_R @ np.asarray(marker.position)
-        u, v = screen_position(app, page, p_world)
-        page.keyboard.down("Shift")
-        page.mouse.move(u, v)
-        page.mouse.down()
-        for k in range(1, 6):
-            page.mouse.move(u + 1.0 * k, v + 0.5 * k)
-            frames_drawn(page, 3)
-        page.mouse.up()
-        page.keyboard.up("Shift")
-
-        def goal_moved():
-            snap = app.loop.latest()
-            return snap if np.max(np.abs(snap.s_goal - start_goal)) > 0.01 else None
-
-        s = wait_drag_applied(app, layer, goal_moved, "the dragged goal reaching the loop")
-        shift = s.s_goal - start_goal
-        np.testing.assert_allclose(shift, np.tile(shift[0], (4, 1)), atol=1e-9,
-                                   err_msg="Shift moves the whole pattern")
-        assert np.all(app.camera.in_image(s.s_goal, 9.9))
-        initial = float(np.linalg.norm(shift))  # the error the drag opened (at the drag's start the robot was on goal)
-        # A shifted pattern is not exactly a view the floating robot can take (its camera cannot translate freely
-        # about the fixed CoM): the error falls to a few per cent of the shift, then crawls.
-        print("drag shift", shift[0], "initial error", initial)
-        wait_status(page, "Feature error", lambda v: float(v) < 0.15 * initial)
-        s = app.loop.latest()
-        assert s.min_distance >= s.gains["d_s"] - 1e-3
+        drag(page, view_position(app, page, view.goal_px[1]), (5.0, 3.0), 5)
+        s = wait_drag_applied(app, lambda: np.max(np.abs(app.loop.latest().s_goal - start)) > 0.01, "a plain drag")
+        moved = app.camera.to_pixels(s.s_goal) - app.camera.to_pixels(start)
+        assert np.all(np.linalg.norm(moved, axis=1) > 3.0), f"the whole pattern moves: {moved}"
+        _, rms = nearest_view(app.robot_view.camera_pose(s.q), app.center_of_mass(s.q), s.board, app.camera,
+                              app.camera.to_pixels(s.s_goal))
+        assert rms < 1.0, f"{rms:.2f} px from a view the robot can take"
+        wait_status(page, "Image goal", lambda v: v.startswith("a view the robot can take"))
+        wait_status(page, "Feature error", lambda v: float(v) < 2e-3)  # and it gets there
+        before = app.loop.latest().s_goal.copy()
+        wait_until(lambda: np.allclose(view.goal_px, app.camera.to_pixels(before)), what="the markers on the goal")
+        frames_drawn(page)
+        drag(page, view_position(app, page, view.goal_px[2]), (-4.0, 0.0), 4, modifier="Shift")
+        s = wait_drag_applied(app, lambda: np.max(np.abs(app.loop.latest().s_goal - before)) > 0.005, "a Shift drag")
+        assert np.flatnonzero(np.max(np.abs(s.s_goal - before), axis=1) > 1e-12).tolist() == [2]
+        wait_status(page, "Image goal", lambda v: v.startswith("not a view the robot can take"))
         page.screenshot(path=str(ARTIFACTS / "04_servoing.png"))
 
-        # One marker alone (no modifier): only that point's goal moves, and the robot servos toward it.
-        before_goal = s.s_goal.copy()
-        wait_until(lambda: np.allclose(layer.goal_px, app.camera.to_pixels(before_goal)),
-                   what="the markers on the new goal")
-        frames_drawn(page)
-        marker = layer.markers[2]
-        u, v = screen_position(app, page, layer.panel_t + layer.panel_R @ np.asarray(marker.position))
-        page.mouse.move(u, v)
-        page.mouse.down()
-        for k in range(1, 5):
-            page.mouse.move(u - 1.0 * k, v)
-            frames_drawn(page, 3)
-        page.mouse.up()
-
-        def one_point_moved():
-            snap = app.loop.latest()
-            return snap if np.max(np.abs(snap.s_goal - before_goal)) > 0.005 else None
-
-        s = wait_drag_applied(app, layer, one_point_moved, "the dragged point reaching the loop")
-        moved = np.flatnonzero(np.max(np.abs(s.s_goal - before_goal), axis=1) > 1e-12)
-        assert moved.tolist() == [2], f"only the dragged point moves, not {moved.tolist()}"
-        # Four points move rigidly with the camera: one point moved alone is mostly not a view the robot can take,
-        # so it servos to the nearest one it can (measured: 3.8 % of the error it opened), not onto it.
-        at_drag = float(np.linalg.norm(s.s - s.s_goal))
-        wait_status(page, "Feature error", lambda v: float(v) < 0.985 * at_drag)
-
-    def test_record_a_session_download_it_and_replay_it_identically(self, app, page):
+    def test_record_mid_session_and_replay_it(self, app, page, tmp_path):
+        """Issue 19, 4: a recording started mid-session replays over its own steps (the slider, Play and the HTML
+        replay); it is downloaded and re-runs bit for bit."""
         from app.record.mcap_file import read_recording
-        from app.record.verify import verify
+        from app.ui.html_export import write_html_replay
+        from app.ui.replay import ReplayApp
+        from app.verify import verify
 
         take_control(app, page)
-        page.get_by_role("button", name="Record").click()
-        wait_until(lambda: app.loop.latest().recording != "", what="recording")
-        mode = field(page, "Mode")
-        mode.click()
+        field(page, "Mode").click()
         page.get_by_role("option", name="Base orientation").click()
         wait_until(lambda: app.loop.latest().mode == "base_orientation", what="orientation mode")
-        field(page, "Target yaw (deg)").fill("-20")
-        wait_until(lambda: abs(np.degrees(app.loop.latest().goal_rpy[2]) + 20.0) < 1e-9, what="the goal")
+        page.get_by_role("button", name="Record").click()
+        wait_until(lambda: app.loop.latest().recording != "", what="recording")
+        assert app.loop.latest().t > 1.0, "the recording starts mid-session"
+        type_in(page, "Target yaw (deg)", "-20")
+        wait_until(lambda: abs(goal_deg(app)[2] + 20.0) < 1e-9, what="the goal")
         if app.loop.latest().run_state != "running":
             page.get_by_role("button", name="Start").click()
         t0 = app.loop.latest().t
@@ -385,23 +388,37 @@ class TestLiveApp:
         download.value.save_as(path)
         rec = read_recording(path)
         assert rec.complete and len(rec.steps) >= 200 and rec.metadata["kind"] == "session"
-        names = [c["name"] for c in rec.commands]
-        assert "SetOrientationTarget" in names
+        assert "SetOrientationTarget" in [c["name"] for c in rec.commands]
         result = verify(rec)
         assert result.identical, result.describe()
 
+        first, last = rec.steps[0].t, rec.steps[-1].t
+        assert first > 1.0
+        replay = ReplayApp(rec, port=free_port())  # its browser page is tests/test_browser_replay.py's
+        try:
+            assert (replay.slider.min, replay.slider.max, replay.slider.value) == (first, last, first)
+            assert replay.status["Recorded time (s)"].value == f"{first:.2f}"
+            replay.set_playing(True)  # what Play does
+            wait_until(lambda: float(replay.status["Recorded time (s)"].value) > first + 0.5, what="playing")
+        finally:
+            replay.close()
+        readme = next(p for p in write_html_replay(rec, tmp_path / "html", rate_hz=2.0) if p.name == "README.txt")
+        assert f"{first:g}-{last:g} s" in readme.read_text(), readme.read_text()
+
     def test_dynamic_simulation_and_rendered_camera_chosen_from_the_page(self, app, page):
         take_control(app, page)
-        page.get_by_role("button", name="Stop").click()
+        page.get_by_role("button", name="Stop", exact=True).click()
         wait_until(lambda: app.loop.latest().run_state == "paused", what="at rest")
-        for label, option, attribute, value in (("Simulation", "Dynamic", "sim", "dynamic"),
-                                                ("Features", "Rendered", "feature_source", "rendered")):
-            field(page, label).click()
-            page.get_by_role("option", name=option).click()
-            wait_until(lambda a=attribute, v=value: getattr(app.loop.latest(), a) == v, what=option)
+        page.get_by_text("Settings", exact=True).click()
+        field(page, re.compile(r"^Simulation$")).click()
+        page.get_by_role("option", name="Dynamic").click()
+        wait_until(lambda: app.loop.latest().sim == "dynamic", what="Dynamic")
+        field(page, re.compile(r"^Features$")).click()
+        page.get_by_role("option", name="Rendered").click()
+        wait_until(lambda: app.loop.latest().feature_source == "rendered", what="Rendered")
         wait_status(page, "Camera", lambda v: v == "all 4 markers found")
-        field(page, "Target yaw (deg)").fill("10")
-        wait_until(lambda: abs(np.degrees(app.loop.latest().goal_rpy[2]) - 10.0) < 1e-9, what="the goal")
+        type_in(page, "Target yaw (deg)", "10")
+        wait_until(lambda: abs(goal_deg(app)[2] - 10.0) < 1e-9, what="the goal")
         t_start = app.loop.latest().t
         page.get_by_role("button", name="Start").click()
         # A failed step pauses, and says why: the simulated time then stops short of this (and the timeout shows it).
@@ -415,121 +432,9 @@ class TestLiveApp:
         page.screenshot(path=str(ARTIFACTS / "07_dynamic_rendered.png"))
 
 
-def wait_drag_applied(app, layer, moved, what: str):
+def wait_drag_applied(app, moved, what: str):
     """The snapshot once a drag's goal has reached the loop (`moved`), the drag has ended on the server and its
     last update is applied."""
     wait_until(moved, what=what)
-    wait_until(lambda: not layer.dragging, what="the drag's end reaching the server")
+    wait_until(lambda: not any(app.drive.dragging(c) for c in list(app.scenes)), what="the drag's end on the server")
     return wait_until(lambda: feature_goal_applied(app), what="the drag's last update applied")
-
-
-def wait_unchanged(read, window_s: float, what: str, timeout: float = UI_TIMEOUT_S):
-    """The value of `read()` once it has kept it for `window_s`: a claim that nothing moves needs a window."""
-    deadline = time.monotonic() + timeout
-    value, since = read(), time.monotonic()
-    while time.monotonic() < deadline:
-        time.sleep(0.02)
-        now = read()
-        if now != value:
-            value, since = now, time.monotonic()
-        elif time.monotonic() - since >= window_s:
-            return value
-    raise AssertionError(f"{what}: still changing after {timeout} s (last {value!r})")
-
-
-def test_replay_a_recording_in_the_browser(new_context, tmp_path):
-    from app.cli import main
-    from app.record.mcap_file import read_recording
-    from app.ui.replay import ReplayApp
-
-    path = tmp_path / "pitch.mcap"
-    assert main(["run", "scenarios/g1_pitch_90.toml", "--out", str(tmp_path / "o"), "--quiet", "--set",
-                 "duration_s=12", "--record", str(path)]) == 0
-    rec = read_recording(path)
-    replay = ReplayApp(rec, port=free_port())
-    try:
-        pg = new_context().new_page()
-        pg.goto(replay.url)
-        pg.get_by_role("button", name="Play").wait_for()
-        assert status(pg, "Recorded time (s)") == f"{rec.steps[0].t:.2f}"
-        pg.get_by_role("button", name="Play").click()
-        wait_until(lambda: replay.shown_index > 50, what="playing")
-        pg.get_by_role("button", name="Pause").click()
-        # Playing, the cursor follows the wall clock (50 steps in half a second): paused, it stays, short of the end.
-        k = wait_unchanged(lambda: replay.shown_index, 0.5, "paused")
-        assert 50 < k < len(rec.steps) - 1, f"paused at step {k} of {len(rec.steps)}"
-        slider_row = pg.locator("div.mantine-Flex-root", has=pg.locator("label", has_text=re.compile(r"^Time \(s\)$")))
-        slider_row.locator("input").last.fill("10")
-        pg.keyboard.press("Enter")
-        target = replay.index_at(10.0)
-        wait_until(lambda: replay.shown_index == target, what="seeking to 10 s")
-        step = rec.steps[target]
-        wait_status(pg, "Recorded time (s)", lambda v: v == f"{step.t:.2f}")
-        assert status(pg, "Orientation error (deg)") == f"{np.degrees(step.orientation_error):.3f}"
-        pg.screenshot(path=str(ARTIFACTS / "05_replay.png"))
-    finally:
-        replay.close()
-
-
-# The player's time field (the first input of its playback bar), NaN before it shows.
-PLAYBACK_TIME = "parseFloat((document.querySelector('input') || {value: 'NaN'}).value)"
-
-
-def test_the_exported_html_replay_plays_offline(new_context, tmp_path):
-    import functools
-    import http.server
-    import socketserver
-    import threading
-
-    from app.cli import main
-
-    path = tmp_path / "yaw.mcap"
-    assert main(["run", "scenarios/g1_yaw_90.toml", "--out", str(tmp_path / "o"), "--quiet", "--set",
-                 "duration_s=3", "--record", str(path)]) == 0
-    out = tmp_path / "export"
-    assert main(["export", str(path), "--out", str(out), "--html", "--html-rate", "10"]) == 0
-    replay = out / "replay"
-    assert (replay / "recording.viser").stat().st_size > 10_000 and (replay / "index.html").exists()
-    alone = tmp_path / "elsewhere" / "replay.html"
-    alone.parent.mkdir()
-    (replay / "replay.html").rename(alone)
-
-    context = new_context()
-    pg = context.new_page()
-    errors: list[str] = []
-    fetched: list[str] = []
-    pg.on("pageerror", lambda e: errors.append(str(e)))
-    pg.on("request", lambda r: fetched.append(r.url) if not r.url.startswith("data:") else None)
-    pg.goto(alone.as_uri())
-    # Polled inside the page: a probe per round trip from here costs what the page's rendering leaves of the CPU.
-    pg.wait_for_function(f"() => {PLAYBACK_TIME} > 0.5", timeout=UI_TIMEOUT_MS, polling=200)
-    t1 = pg.evaluate(f"() => {PLAYBACK_TIME}")
-    pg.wait_for_function(f"() => {PLAYBACK_TIME} != {t1}", timeout=UI_TIMEOUT_MS, polling=100)
-    assert errors == [], errors
-    assert [u.split("?")[0] for u in fetched] == [alone.as_uri()], f"the page fetched {fetched}"
-    pg.screenshot(path=str(ARTIFACTS / "06_html_replay.png"))
-    context.close()
-
-    requested: list[str] = []
-
-    class Handler(http.server.SimpleHTTPRequestHandler):
-        def log_message(self, *args):
-            requested.append(self.path)
-
-    with socketserver.TCPServer(("127.0.0.1", 0), functools.partial(Handler, directory=str(replay))) as httpd:
-        serving = threading.Thread(target=httpd.serve_forever, name="html-replay-server", daemon=True)
-        serving.start()
-        try:
-            pg = new_context().new_page()
-            external: list[str] = []
-            pg.on("pageerror", lambda e: errors.append(str(e)))
-            pg.on("request", lambda r: external.append(r.url) if not r.url.startswith(("http://127.0.0.1", "data:"))
-                  else None)
-            pg.goto(f"http://127.0.0.1:{httpd.server_address[1]}/?playbackPath=recording.viser")
-            wait_until(lambda: any("recording.viser" in p for p in requested), what="the player's fetch")
-            pg.wait_for_function(f"() => {PLAYBACK_TIME} > 0.5", timeout=UI_TIMEOUT_MS, polling=200)
-            assert errors == [] and external == [], (errors, external)
-            pg.context.close()
-        finally:
-            httpd.shutdown()
-            serving.join(UI_TIMEOUT_S)

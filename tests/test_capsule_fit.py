@@ -13,8 +13,11 @@ from app.config.fields import read_toml
 from app.config.robot import _load_capsules, load_robot_config
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
-from app.tools import capsule_fit
-from app.tools.capsule_fit import point_segment_distance, sample_configurations
+from app.tools.capsule_fit import main as capsules_main
+from app.tools.capsule_fit.capsule import fit_enclosing, point_segment_distance
+from app.tools.capsule_fit.options import FIT_CONFIG, FitOptions, load_fit_config
+from app.tools.capsule_fit.pairs import path_bodies, sample_configurations
+from app.tools.capsule_fit.robot import fit_configured_capsules
 
 ROBOTS = ["g1", "talos"]
 D_S = 0.03  # m, the controller's self-collision margin
@@ -97,7 +100,7 @@ def test_adjacent_pairs_are_neighbours(robot):
     at_q_d = dict(zip(adjacent.pair_names, adjacent.distances(*adjacent.world_segments(data)).d, strict=True))
     for a, b in cfg.adjacent_pairs:
         entry = report["adjacent"][f"{a}/{b}"]
-        neighbours = not capsule_fit._path_bodies(robot.model, joint[a], joint[b]) & bodies
+        neighbours = not path_bodies(robot.model, joint[a], joint[b]) & bodies
         if entry["reason"] == "neighbours":
             assert neighbours and (at_q_d[f"{a}/{b}"] < D_S or entry["max_m"] < D_S), (a, b)
         else:
@@ -116,7 +119,7 @@ def test_capsule_tree_neighbours():
     bodies = set(j.values())
 
     def neighbours(a, b):
-        return not capsule_fit._path_bodies(m, j[a], j[b]) & bodies
+        return not path_bodies(m, j[a], j[b]) & bodies
 
     assert neighbours("pelvis", "left_hip_yaw_link")  # across the skipped hip pitch and roll links
     assert neighbours("pelvis", "torso_link")  # across the waist
@@ -132,20 +135,20 @@ def test_fit_config_errors(tmp_path):
     path = tmp_path / "capsule_fit.toml"
     path.write_text('[[capsule]]\nname = "a"\nlink = "pelvis"\nsplit = 3\n')
     with pytest.raises(ConfigError, match="split"):
-        capsule_fit.load_fit_config(path)
+        load_fit_config(path)
     path.write_text('[[capsule]]\nname = "a"\nlink = "pelvis"\nlinx = []\n')
     with pytest.raises(ConfigError, match="unknown key"):
-        capsule_fit.load_fit_config(path)
+        load_fit_config(path)
     path.write_text('[[capsule]]\nname = "a"\nlink = "pelvis"\n[[capsule]]\nname = "b"\nlink = "pelvis"\n')
     with pytest.raises(ConfigError, match="two entries"):
-        capsule_fit.load_fit_config(path)
-    options, rng = capsule_fit.FitOptions(), np.random.default_rng(0)
+        load_fit_config(path)
+    options, rng = FitOptions(), np.random.default_rng(0)
     for text, message in (('link = "left_knee_link"\nlinks = ["left_ankle_roll_link"]', "another joint"),
                           ('link = "left_knee_link"\nsweep = ["left_hip_pitch_link"]', "at most 2"),
                           ('link = "no_such_link"', "no link")):
         path.write_text(f'[[capsule]]\nname = "a"\n{text}\n')
         with pytest.raises(ConfigError, match=message):
-            capsule_fit.fit_configured_capsules(g1, capsule_fit.load_fit_config(path), options, rng, parts=[])
+            fit_configured_capsules(g1, load_fit_config(path), options, rng, parts=[])
 
 
 def test_recorded_coverage(robot):
@@ -214,10 +217,10 @@ def test_shipped_capsules_enclose_meshes(robot):
 def test_fit_run_encloses_vertices(tmp_path):
     """A quick run of the whole command (few samples) writes a loadable file whose capsules hold the meshes."""
     out = tmp_path / "capsules.toml"
-    assert capsule_fit.main(["g1", "--samples", "40", "--seed", "3", "--out", str(out)]) == 0
+    assert capsules_main(["g1", "--samples", "40", "--seed", "3", "--out", str(out)]) == 0
     capsules, pairs, adjacent = _load_capsules(out)
     g1 = RobotModel.load("g1")
-    groups = capsule_fit.load_fit_config(g1.config.directory / capsule_fit.FIT_CONFIG)
+    groups = load_fit_config(g1.config.directory / FIT_CONFIG)
     assert [c.name for c in capsules] == [g.name for g in groups]  # no split configured on G1
     assert pairs and adjacent
     caps = CapsuleSet(g1.model, capsules, pairs)
@@ -241,7 +244,7 @@ def test_fit_enclosing_is_tight_on_a_cylinder():
     mesh = trimesh.creation.capsule(height=0.3, radius=0.05, count=[32, 32])
     rot = trimesh.transformations.rotation_matrix(0.7, [1.0, 2.0, 0.5])
     mesh.apply_transform(rot)
-    cap = capsule_fit.fit_enclosing(np.asarray(mesh.vertices))
+    cap = fit_enclosing(np.asarray(mesh.vertices))
     assert cap.radius == pytest.approx(0.05, abs=1e-3)
     assert cap.length == pytest.approx(0.3, abs=5e-3)
     assert cap.outside(np.asarray(mesh.vertices)).max() <= 1e-9

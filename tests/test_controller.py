@@ -10,7 +10,6 @@ from hypothesis import strategies as st
 
 from app.config.controller import ControllerSettings
 from app.control.controller import HierarchicalController
-from app.control.hierarchy import HardConstraints
 from app.control.kinematics import KinematicState
 from app.model.camera import project_points
 from app.sim.kinematic import KinematicSimulation
@@ -60,8 +59,8 @@ def test_every_hard_constraint_holds_at_the_solution(g1, g1_capsules, seed, yaw,
     ctrl = make(g1, g1_capsules)
     q = perturbed_q(g1, rng, 0.6)
     ctrl.reset(q)
-    lb, ub, _, _ = ctrl.limits.bounds(ctrl.state, ctrl.v_prev)
-    ctrl.v_prev[6:] = np.clip(rng.uniform(-0.5, 0.5, g1.n), lb[6:], ub[6:])  # moving already, within limits
+    limits = ctrl.limits.rows(ctrl.state)
+    ctrl.v_prev[6:] = np.clip(rng.uniform(-0.5, 0.5, g1.n), limits.lb[6:], limits.ub[6:])  # moving, within limits
     v_prev = ctrl.v_prev.copy()
     ctrl.set_orientation_target(ctrl.state.R_base @ pin.rpy.rpyToMatrix(0.0, pitch, yaw))
     res = ctrl.step(q)
@@ -91,10 +90,8 @@ def test_level_two_never_worsens_level_one(g1, g1_capsules):
                 ctrl.set_feature_target(f.s + rng.uniform(-0.05, 0.05, f.s.shape))
             full = ctrl.step(q, f).v
             rows = ctrl.orientation.rows(ctrl.state) if mode == "base_orientation" else ctrl.visual.rows(ctrl.state, f)
-            lb, ub, lb_acc, ub_acc = ctrl.limits.bounds(ctrl.state, np.zeros(g1.nv))
-            coll = ctrl.collision.rows(ctrl.state)
-            A, b = ctrl.momentum.rows(ctrl.state)
-            hard = HardConstraints(A, b, coll.G, coll.h, coll.h_max, lb, ub, lb_acc, ub_acc)
+            hard = [ctrl.momentum.rows(ctrl.state), ctrl.limits.rows(ctrl.state),
+                    ctrl.acceleration.rows(ctrl.state, np.zeros(g1.nv)), ctrl.collision.rows(ctrl.state)]
             alone = ctrl.hierarchy.solve(rows, None, 0.0, hard, np.zeros(g1.nv), ctrl.settings.mu)
             r_alone = np.linalg.norm(rows.J @ alone.v - rows.target)
             r_full = np.linalg.norm(rows.J @ full - rows.target)
@@ -177,28 +174,30 @@ def test_active_constraints_name_what_binds(g1, g1_capsules):
 
 
 def test_bad_commands_are_refused_and_the_last_valid_target_kept(g1, g1_capsules):
-    from app.config.errors import ConfigError
+    from app.config.errors import ConfigError, Refusal
+
+    assert not issubclass(Refusal, ConfigError), "a run-time refusal is not bad input in a file"
 
     ctrl = make(g1, g1_capsules)
     ctrl.reset(g1.q_d)
     R_good = ctrl.state.R_base @ pin.rpy.rpyToMatrix(0.0, 0.0, 0.3)
     ctrl.set_orientation_target(R_good)
     for bad in (np.full((3, 3), np.nan), 2.0 * np.eye(3), np.diag([1.0, 1.0, -1.0]), np.eye(2)):
-        with pytest.raises(ConfigError, match="rotation matrix"):
+        with pytest.raises(Refusal, match="rotation matrix"):
             ctrl.set_orientation_target(bad)
     np.testing.assert_array_equal(ctrl.orientation.R_des, R_good)
-    with pytest.raises(ConfigError, match="lambda"):
+    with pytest.raises(Refusal, match="lambda"):
         ctrl.set_gains(lambda_=float("nan"))
-    with pytest.raises(ConfigError, match="k_posture"):
+    with pytest.raises(Refusal, match="k_posture"):
         ctrl.set_gains(lambda_=2.0, k_posture=-1.0)
     assert ctrl.visual.lambda_ == ctrl.settings.lambda_  # nothing applied from a refused call
-    with pytest.raises(ConfigError, match="d_s"):
+    with pytest.raises(Refusal, match="d_s"):
         ctrl.set_gains(d_s=ctrl.settings.d_activation)
     q_bad = g1.q_d.copy()
     q_bad[10] = np.inf
-    with pytest.raises(ConfigError, match="finite"):
+    with pytest.raises(Refusal, match="finite"):
         ctrl.step(q_bad)
-    with pytest.raises(ConfigError, match="mode"):
+    with pytest.raises(Refusal, match="mode"):
         ctrl.set_mode("dance", g1.q_d)
     res = ctrl.step(g1.q_d)
     assert res.status == "ok" and np.all(np.isfinite(res.v))

@@ -12,7 +12,7 @@ import pinocchio as pin
 import pytest
 
 from app.config.controller import ControllerSettings
-from app.config.errors import ConfigError
+from app.config.errors import ConfigError, Refusal
 from app.config.scenario import load_scenario
 from app.control.compiled import CompiledController
 from app.control.controller import HierarchicalController
@@ -200,11 +200,12 @@ def test_closed_loop_steps_stay_the_same(g1, scenario, steps):
     q = runners["python"].q0.copy()
     for r in runners.values():
         r.sim.reset(q.copy())
-        r.controller.reset(q.copy(), r.features(q) if vs else None)
-        r.apply_target(dict(r.targets)[0])
+        r.controller.reset(q.copy(), r.world.features(q) if vs else None)
+        goal = dict(r.goals)[0]
+        r.rig.set_goal(goal.value, goal.waypoints)
     worst = 0.0
     for _ in range(steps):
-        features = runners["python"].features(q) if vs else None
+        features = runners["python"].world.features(q) if vs else None
         worst = max(worst, float(np.max(np.abs(step_both(py, cc, q, features).v - cc.v_prev))))
         q, _ = runners["python"].sim.step(q, py.v_prev.copy(), runners["python"].scenario.dt)
     assert worst <= DV
@@ -319,10 +320,10 @@ def test_bad_q_and_solver_are_named(g1, g1_capsules):
     cc.reset(g1.q_d)
     bad = g1.q_d.copy()
     bad[9] = np.nan
-    with pytest.raises(ConfigError) as info:
+    with pytest.raises(Refusal) as info:
         cc.step(bad)
     assert info.value.key == "q"
-    with pytest.raises(ConfigError) as info:
+    with pytest.raises(Refusal) as info:
         cc.step(g1.q_d[:-1])
     assert info.value.key == "q"
     with pytest.raises(ConfigError) as info:
@@ -377,7 +378,7 @@ def test_each_shipped_scenario_runs_the_same_with_both_cores(g1, path):
 
 
 def test_replay_verify_reruns_with_the_recorded_core():
-    from app.record.verify import _scenario, recorded_core
+    from app.verify import _scenario, recorded_core
 
     data = {"mode": "base_orientation", "duration_s": 0.1, "target": {"base_rpy_deg": [0.0, 0.0, 10.0]}}
     assert recorded_core({"settings": {"solver": "daqp"}}) == "python"  # recorded before the compiled core

@@ -138,7 +138,7 @@ def numbers(text: str) -> list[float]:
 def parsers() -> dict:
     """Subcommand -> its argparse parser; `capsules` is app/tools/capsule_fit.py's own."""
     from app.cli import build_parser
-    from app.tools.capsule_fit import _parser as capsules_parser
+    from app.tools.capsule_fit import build_parser as capsules_parser
 
     top = build_parser()
     (sub,) = [a for a in top._actions if a.__class__.__name__ == "_SubParsersAction"]

@@ -446,8 +446,8 @@ def test_the_core_key_reaches_the_kinematic_prediction(g1):
 
 def test_bench_dynamics_says_where_a_control_period_goes():
     """`bench --dynamics`' parts of a dynamic run (no speed bound here: the figures are the benchmark's)."""
-    from app.bench import machine as bench_machine
-    from app.bench_dynamics import _physics_step_floor, _real_time_factor
+    from app.bench.dynamics import _physics_step_floor, _real_time_factor
+    from app.bench.machine import machine as bench_machine
 
     run = _real_time_factor(SCENARIOS / "g1_yaw_90.toml", ["duration_s=0.5", 'sim="dynamic"'])
     parts = run["sim_ms_per_period"]

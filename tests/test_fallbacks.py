@@ -10,8 +10,9 @@ import pinocchio as pin
 import pytest
 
 from app.config.controller import ControllerSettings
-from app.control.controller import HierarchicalController
-from app.control.hierarchy import RELAXATION_ORDER, HardConstraints, StrictHierarchy
+from app.control.constraints import BOUNDS, EQUALITY, INEQUALITY, ConstraintRows
+from app.control.controller import RELAXATION_ORDER, HierarchicalController
+from app.control.hierarchy import HardConstraints, StrictHierarchy
 from app.control.kinematics import KinematicState
 from app.control.qp import QP, QPBackend, QPSolution, make_backend
 from app.control.tasks import TaskRows
@@ -58,7 +59,8 @@ def test_when_every_qp_fails_the_robot_brakes_to_rest_at_a_max(g1, g1_capsules):
     backend = FailingBackend()
     ctrl.hierarchy.backend = backend
     rng = np.random.default_rng(2)
-    lb, ub, _, _ = ctrl.limits.bounds(ctrl.state, ctrl.v_prev)
+    limits = ctrl.limits.rows(ctrl.state)
+    lb, ub = limits.lb, limits.ub
     v_joints = np.clip(rng.uniform(-0.8, 0.8, g1.n), lb[6:], ub[6:])
     v_joints[3] = 0.63  # some joints at speeds that are not a multiple of a_max dt
     v_joints[20] = -0.77
@@ -164,23 +166,48 @@ def damper_problem(g1, h, h_max, v_prev_i=0.5, i=5):
     v_prev = np.zeros(nv)
     v_prev[6 + i] = v_prev_i
     a_step = np.concatenate([np.full(6, np.inf), lim.a_max * DT])
-    c = HardConstraints(state.Ag.copy(), np.zeros(6), G, np.array([h]), np.array([h_max]), lb, ub,
-                        v_prev - a_step, v_prev + a_step)
+    rows = [ConstraintRows(EQUALITY, A=state.Ag.copy(), b=np.zeros(6)), ConstraintRows(BOUNDS, lb=lb, ub=ub),
+            ConstraintRows(BOUNDS, lb=v_prev - a_step, ub=v_prev + a_step, relaxation="acceleration_limits"),
+            ConstraintRows(INEQUALITY, G=G, h=np.array([h]), h_max=np.array([h_max]),
+                           relaxation="self_collision_rate")]
     J = np.zeros((g1.n, nv))
     J[:, 6:] = np.eye(g1.n)
     hold = TaskRows(J=J, target=np.zeros(g1.n), error=0.0, joint_selector=True)
-    return c, hold, v_prev
+    return rows, hold, v_prev
+
+
+def test_rows_split_over_units_of_one_form_give_the_same_step(g1):
+    """A constraint is one more unit in the list: inequality rows split over two units are stacked, bounds split
+    over two are intersected, and the hierarchy solves the same problem as with one unit of each."""
+    (eq, box, acc, damper), hold, v_prev = damper_problem(g1, h=0.0, h_max=1.0)
+    nv = g1.nv
+    half = np.arange(nv) < nv // 2
+    box_a = ConstraintRows(BOUNDS, lb=np.where(half, box.lb, -np.inf), ub=np.where(half, box.ub, np.inf))
+    box_b = ConstraintRows(BOUNDS, lb=np.where(half, -np.inf, box.lb), ub=np.where(half, np.inf, box.ub))
+    G2 = np.zeros((1, nv))
+    G2[0, 6 + 7] = 1.0
+    second = ConstraintRows(INEQUALITY, G=G2, h=np.array([0.05]), h_max=np.array([1.0]),
+                            relaxation="self_collision_rate")
+    both = ConstraintRows(INEQUALITY, G=np.vstack([damper.G, G2]), h=np.r_[damper.h, 0.05],
+                          h_max=np.r_[damper.h_max, 1.0], relaxation="self_collision_rate")
+    hier = StrictHierarchy(nv, make_backend("daqp"))
+    one = hier.solve(hold, None, 1e-3, [eq, box, acc, both], v_prev, 0.05)
+    split = hier.solve(hold, None, 1e-3, [eq, box_a, acc, damper, box_b, second], v_prev, 0.05)
+    assert one.relaxed == split.relaxed == ["self_collision_rate"]
+    np.testing.assert_array_equal(split.v, one.v)
+    np.testing.assert_array_equal(split.h, one.h)
 
 
 @pytest.mark.parametrize("with_level2", [False, True])
 def test_a_damper_the_joints_cannot_brake_for_relaxes_its_rate_only(g1, with_level2):
     """Damper `v_i <= 0` while v_i cannot drop below 0.4 this step; `h_max = 1` allows it: only the rate relaxes."""
-    c, hold, v_prev = damper_problem(g1, h=0.0, h_max=1.0)
+    rows, hold, v_prev = damper_problem(g1, h=0.0, h_max=1.0)
+    c = HardConstraints.of(rows)
     i = 5
     hier = StrictHierarchy(g1.nv, make_backend("daqp"))
     rng = np.random.default_rng(0)
     task2 = TaskRows(J=hold.J, target=rng.uniform(-0.5, 0.5, g1.n), error=0.0, joint_selector=True)
-    res = hier.solve(hold, task2 if with_level2 else None, 1e-3, c, v_prev, 0.05)
+    res = hier.solve(hold, task2 if with_level2 else None, 1e-3, rows, v_prev, 0.05)
     v = res.v
     assert not res.failed
     assert res.relaxed == ["self_collision_rate"]
@@ -199,10 +226,11 @@ def test_a_damper_the_joints_cannot_brake_for_relaxes_its_rate_only(g1, with_lev
 def test_a_damper_even_its_cap_cannot_meet_relaxes_the_acceleration_limits_next(g1):
     """`h_max = 0.3` below the 0.4 joint i can brake to: the damper rate is relaxed to its cap first, then the
     acceleration bound gets the least overshoot that reaches the cap. The safety distance itself never gives."""
-    c, hold, v_prev = damper_problem(g1, h=0.0, h_max=0.3)
+    rows, hold, v_prev = damper_problem(g1, h=0.0, h_max=0.3)
+    c = HardConstraints.of(rows)
     i = 5
     hier = StrictHierarchy(g1.nv, make_backend("daqp"))
-    res = hier.solve(hold, None, 1e-3, c, v_prev, 0.05)
+    res = hier.solve(hold, None, 1e-3, rows, v_prev, 0.05)
     v = res.v
     assert not res.failed
     assert res.relaxed == list(RELAXATION_ORDER)

@@ -3,11 +3,15 @@ at its stored period, and turns the base by what the file says."""
 
 from __future__ import annotations
 
+import dataclasses
+from types import SimpleNamespace
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from app.gaits.library import load_library
+from app.config.errors import ConfigError
+from app.gaits.library import gait_joints, load_library
 from app.gaits.loop import Holonomy
 from app.model.capsules import CapsuleSet, non_adjacent_pairs
 from app.model.robot_model import RobotModel
@@ -26,6 +30,20 @@ def test_every_axis_and_direction_has_a_gait(robot_and_gaits):
     assert sorted((g.axis, g.direction) for g in gaits) == [(a, d) for a in range(3) for d in (-1, 1)]
     for g in gaits:
         assert g.direction * g.rotation[g.axis] > np.radians(5.0), g.name  # turns the right way, measurably
+
+
+def test_the_gait_joints_are_joints_of_the_robot():
+    """`orbit-teleop gaits` refuses, by the key `gaits.joints`, a robot.toml whose [gaits] names no joint or one the
+    model does not have, before any search."""
+    robot = RobotModel.load("g1")
+    assert gait_joints(robot) == robot.config.gait_joints
+    for joints, message in (((), "g1's robot.toml names no joints for its gaits"),
+                            (("left_knee_joint", "left_tail_joint"), "no joint named 'left_tail_joint' in g1")):
+        named = SimpleNamespace(config=dataclasses.replace(robot.config, gait_joints=joints),
+                                joint_names=robot.joint_names)
+        with pytest.raises(ConfigError, match=message) as error:
+            gait_joints(named)
+        assert error.value.key == "gaits.joints"
 
 
 def test_every_gait_respects_limits_and_distances_along_the_loop(robot_and_gaits):

@@ -1,4 +1,5 @@
-"""The PlaCo baseline: interface, q/v mapping to PlaCo's model, collision model, and that it turns the base."""
+"""The PlaCo baseline: interface, q/v mapping to PlaCo's model, collision model, that it turns the base, and
+that it servos the image (the shipped scenario's bounds, lost features, the feed-forward, recording and replay)."""
 
 from __future__ import annotations
 
@@ -8,12 +9,22 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from app.cli import main
 from app.config.controller import ControllerSettings
+from app.config.errors import ConfigError, Refusal
 from app.config.robot import CapsuleSpec
+from app.config.scenario import load_scenario
 from app.control.placo_baseline import PlacoBaselineController
+from app.control.tasks.visual_servoing import interaction_matrix
+from app.model.camera import FeatureMeasurement
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
+from app.record.mcap_file import read_recording
+from app.runner.run import ScenarioRunner
 from app.sim.kinematic import KinematicSimulation
+from app.sim.world import BoardWorld
+
+VS_SCENARIO = "scenarios/g1_vs_pan25_tilt10.toml"
 
 
 def _hand_capsules(robot: RobotModel) -> tuple[tuple[CapsuleSpec, ...], tuple[tuple[str, str], ...]]:
@@ -162,14 +173,25 @@ def test_collision_model_is_the_capsule_set(controller, capsules, robot):
 
 
 def test_mode_and_gains(controller, robot):
+    with pytest.raises(ValueError, match="reorient"):
+        controller.set_mode("reorient", robot.q_d)
     with pytest.raises(ValueError):
-        controller.set_mode("visual_servoing", robot.q_d)
-    with pytest.raises(ValueError):
-        PlacoBaselineController(robot, controller.capsules, ControllerSettings(), mode="visual_servoing")
+        PlacoBaselineController(robot, controller.capsules, ControllerSettings(), mode="reorient")
+    controller.set_mode("visual_servoing", robot.q_d)
+    assert controller.mode == "visual_servoing"
     controller.set_mode("base_orientation", robot.q_d)
     controller.set_gains(lambda_=2.0, k_posture=0.5, k_orientation=2.0, d_s=0.02)
-    assert controller.k_orientation == 2.0 and controller.k_posture == 0.5
-    assert controller._collisions.self_collisions_margin == 0.02
+    assert controller.k_orientation == 2.0 and controller.k_posture == 0.5 and controller.lambda_ == 2.0
+    assert controller._collisions.self_collisions_margin == 0.02 and controller.collision.d_s == 0.02
+    with pytest.raises(Refusal, match="lambda"):
+        controller.set_gains(lambda_=-1.0, k_posture=3.0)
+    assert controller.lambda_ == 2.0 and controller.k_posture == 0.5, "a refused set changes nothing"
+
+
+def test_scenarios_choose_placo_in_both_modes_but_not_reorient():
+    assert load_scenario(VS_SCENARIO, ['controller="placo"']).controller == "placo"
+    with pytest.raises(ConfigError, match="controller"):
+        load_scenario("scenarios/g1_reorient_pitch_180.toml", ['controller="placo"'])
 
 
 def test_locked_joint_is_masked(robot):
@@ -189,3 +211,89 @@ def test_locked_joint_is_masked(robot):
     fid = reduced.model.getFrameId("left_rubber_hand")
     np.testing.assert_allclose(ctrl.wrapper.get_T_world_frame("left_rubber_hand")[:3, 3], d.oMf[fid].translation,
                                atol=1e-12)
+
+
+# --- visual servoing ----------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def vs_run():
+    """The shipped pan 25 + tilt 10 scenario with PlaCo, to its end (15 s simulated; ~2 s here)."""
+    return ScenarioRunner(load_scenario(VS_SCENARIO, ['controller="placo"'])).run()
+
+
+def test_vs_reduces_the_feature_error_below_1e2_within_the_scenario(vs_run):
+    err, s = vs_run.arrays["error"], vs_run.summary
+    assert s["controller"] == "placo" and s["mode"] == "visual_servoing"
+    assert err[0] == pytest.approx(s["initial_feature_error"]) and err[0] > 0.5
+    assert err[300] < 0.2 * err[0], "within 3 s"
+    assert s["final_feature_error"] < 1e-2
+    assert np.all(err[-200:] < 1e-2), "and stays there"
+
+
+def test_vs_momentum_capsule_and_limit_bounds(vs_run):
+    s = vs_run.summary
+    assert s["max_integrated_angular_momentum"] <= 1e-6 and s["max_integrated_linear_momentum"] <= 1e-6
+    assert s["min_capsule_distance_all_pairs_m"] >= s["safety_margin_m"] - 1e-3
+    assert s["joint_limit_violations"] == s["velocity_limit_violations"] == s["acceleration_limit_violations"] == 0
+    assert s["qp_failures"] == 0 and s["max_velocity_reversals_per_s"] < 5.0
+
+
+def _board_features(robot: RobotModel, q: np.ndarray) -> FeatureMeasurement:
+    return BoardWorld(robot, 1.5, 0.5, robot.q_d).features(q)
+
+
+def test_vs_lost_features_brake_to_rest(controller, robot):
+    q = robot.q_d.copy()
+    f = _board_features(robot, q)
+    controller.set_mode("visual_servoing", q, f)
+    controller.set_feature_target(f.s + 0.02)
+    moving = controller.step(q, f)
+    assert moving.status == "ok" and moving.features_visible and np.abs(moving.v[6:]).max() > 1e-3
+    lost = FeatureMeasurement(f.s, f.Z, np.array([True, False, True, True]))
+    res = controller.step(q, lost)
+    assert res.status == "hold" and not res.features_visible
+    step = robot.limits.a_max * controller.dt
+    np.testing.assert_allclose(np.abs(res.v[6:]), np.maximum(np.abs(moving.v[6:]) - step, 0.0), atol=1e-12)
+    assert res.momentum_residual < 1e-10
+    assert res.task_error == pytest.approx(np.linalg.norm(0.02 * np.ones((4, 2))))
+
+
+def test_vs_at_rest_and_feed_forward(controller, robot):
+    """Zero error and no target motion: nothing moves; a moving target's `s_dot_d` alone drives the image."""
+    q = robot.q_d.copy()
+    f = _board_features(robot, q)
+    controller.set_mode("visual_servoing", q, f)
+    res = controller.step(q, f)
+    assert res.status == "ok" and np.abs(res.v).max() < 1e-9 and res.task_error == 0.0
+    L = interaction_matrix(f.s, f.Z)
+    s_dot_d = (L @ np.array([0.0, 0.0, 0.0, 0.0, 0.02, 0.0])).reshape(-1, 2)  # the camera panning at 0.02 rad/s
+    controller.reset(q, f)
+    controller.set_feature_target(f.s, s_dot_d)
+    v = controller.step(q, f).v
+    d = robot.model.createData()
+    pin.computeJointJacobians(robot.model, d, q)
+    pin.updateFramePlacements(robot.model, d)
+    J_cam = pin.getFrameJacobian(robot.model, d, robot.camera_frame_id, pin.LOCAL)
+    rate = L @ J_cam @ v
+    assert np.linalg.norm(rate - s_dot_d.ravel()) < 0.02 * np.linalg.norm(s_dot_d)
+    with pytest.raises(Refusal, match="velocities"):
+        controller.set_feature_target(f.s, s_dot_d[:3])
+
+
+def test_vs_in_the_dynamic_simulation():
+    """MuJoCo's servos under PlaCo's commands: the image error falls, the momentum stays (0.5 s)."""
+    sc = load_scenario("scenarios/g1_vs_pan25_tilt10_rendered.toml",
+                       ['controller="placo"', 'features="projected"', "duration_s=0.5"])
+    s = ScenarioRunner(sc).run().summary
+    assert s["sim"] == "dynamic" and s["final_feature_error"] < 0.75 * s["initial_feature_error"]
+    assert s["qp_failures"] == 0 and s["dynamic_angular_momentum_drift"] < 1e-6
+
+
+def test_vs_recording_replays_bit_for_bit(tmp_path, capsys):
+    path = tmp_path / "placo_vs.mcap"
+    assert main(["run", VS_SCENARIO, "--out", str(tmp_path / "out"), "--quiet", "--set", 'controller="placo"',
+                 "--set", "duration_s=0.5", "--record", str(path)]) == 0
+    rec = read_recording(path)
+    assert rec.metadata["scenario_data"]["controller"] == "placo" and len(rec.steps) == 50
+    capsys.readouterr()
+    assert main(["replay", str(path), "--verify"]) == 0
+    assert "identical: 50 steps" in capsys.readouterr().out

@@ -25,9 +25,9 @@ from app.record.mcap_file import (
     SessionWriter,
     check_indexed,
     read_recording,
-    recover,
+    rewrite,
 )
-from app.record.verify import verify
+from app.verify import verify
 
 
 @pytest.fixture(scope="module")
@@ -133,7 +133,7 @@ def test_export_options_are_checked_before_anything_is_written(recorded, tmp_pat
 def test_verify_names_robot_files_that_changed_since_the_recording(recorded):
     rec = read_recording(recorded)
     assert set(rec.metadata["robot_files"]) == {"robot.toml", "capsules.toml", "gaits.toml"}
-    from app.record.verify import changed_robot_files
+    from app.verify import changed_robot_files
 
     assert changed_robot_files(rec) == []
     rec.metadata["robot_files"]["capsules.toml"] += "# edited\n"
@@ -191,7 +191,7 @@ def test_sigkill_during_a_served_session_loses_at_most_the_last_second(tmp_path)
     assert len(rec.steps) >= last - 2 * 100 * 1.2, (len(rec.steps), last)  # 1 s flushes at 2x speed, 100 Hz
     assert [c["name"] for c in rec.commands][:2] == ["SetOrientationTarget", "Start"]
     assert verify(rec).identical
-    recover(path, tmp_path / "fixed.mcap")
+    rewrite(rec, tmp_path / "fixed.mcap")
     assert read_recording(tmp_path / "fixed.mcap").complete
 
 

@@ -1,4 +1,5 @@
-"""The compiled simulation step and run bookkeeping (app.sim._sim_core) equal their Python references."""
+"""The compiled simulation step (app.sim._sim_core) and run bookkeeping (app.runner._metrics_core) equal their Python
+references."""
 
 from __future__ import annotations
 
@@ -7,10 +8,11 @@ import pinocchio as pin
 import pytest
 
 from app.config.scenario import load_scenario
+from app.model.attitude import orientation_error
 from app.model.capsules import CapsuleSet, non_adjacent_pairs
 from app.runner.metrics import CompiledRunBookkeeping, RunBookkeeping
 from app.runner.run import ScenarioRunner
-from app.sim.kinematic import CompiledKinematicSimulation, KinematicSimulation
+from app.sim.kinematic import CompiledKinematicSimulation, KinematicSimulation, sim_core
 from tests.conftest import SCENARIOS
 
 
@@ -90,8 +92,7 @@ def test_bookkeeping_over_a_trajectory_equals_python(g1, all_pairs, sims):
         python.step(q, q_next)
         compiled.step(q, q_next)
         q = q_next
-        assert compiled.orientation_error(q, R_target) == pytest.approx(python.orientation_error(q, R_target),
-                                                                         abs=1e-12)
+        assert sim_core().orientation_error(q, R_target) == pytest.approx(orientation_error(q, R_target), abs=1e-12)
     assert np.linalg.norm(python.turn) > 0.05
     assert np.max(np.abs(compiled.turn - python.turn)) <= 1e-12
     assert compiled.com_drift == pytest.approx(python.com_drift, abs=1e-12)
@@ -104,7 +105,7 @@ def test_a_run_with_the_compiled_steps_equals_the_python_run(g1):
     scenario = load_scenario(SCENARIOS / "g1_yaw_90.toml", ["duration_s=3.0"])
     compiled = ScenarioRunner(scenario, robot=g1)
     python = ScenarioRunner(scenario, robot=g1)
-    python.sim, python.book = KinematicSimulation(g1), RunBookkeeping(g1, python.all_pairs)
+    python.rig.sim, python.book = KinematicSimulation(g1), RunBookkeeping(g1, python.all_pairs)
     a, b = compiled.run(), python.run()
     sa, sb = a.summary, b.summary
     for key, value in sa.items():
@@ -135,7 +136,7 @@ def test_a_fixed_point_that_does_not_converge_raises(g1):
 
 
 def test_the_headless_breakdown_accounts_for_the_whole_step():
-    from app.runner.speed import headless_breakdown
+    from app.bench.headless import headless_breakdown
 
     b = headless_breakdown(seconds=0.5)
     assert b["core"] == "compiled" and b["steps"] == 50

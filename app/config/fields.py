@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from app.config.errors import ConfigError
+from app.config.errors import ConfigError, InputError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -125,19 +125,21 @@ def check_float(
     maximum: float | None = None,
     positive: bool = False,
     source: str | None = None,
+    error: type[InputError] = ConfigError,
 ) -> float:
-    """Validate one finite number; used for TOML values and for values that come from a UI."""
+    """Validate one finite number; used for TOML values (`ConfigError`) and for values that come from a UI at run
+    time (`error=Refusal`)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(key, f"expected a number, got {value!r}", source)
+        raise error(key, f"expected a number, got {value!r}", source)
     value = float(value)
     if not math.isfinite(value):
-        raise ConfigError(key, f"must be finite, got {value}", source)
+        raise error(key, f"must be finite, got {value}", source)
     if positive and value <= 0.0:
-        raise ConfigError(key, f"must be > 0, got {value}", source)
+        raise error(key, f"must be > 0, got {value}", source)
     if minimum is not None and value < minimum:
-        raise ConfigError(key, f"must be >= {minimum}, got {value}", source)
+        raise error(key, f"must be >= {minimum}, got {value}", source)
     if maximum is not None and value > maximum:
-        raise ConfigError(key, f"must be <= {maximum}, got {value}", source)
+        raise error(key, f"must be <= {maximum}, got {value}", source)
     return value
 
 

@@ -6,6 +6,7 @@ an absolute path. Degrees appear only in these files (keys ending in `_deg`); ev
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import math
 from dataclasses import dataclass, field
@@ -16,8 +17,7 @@ import pinocchio as pin
 
 from app.config.errors import ConfigError
 from app.config.fields import Table, check_float, read_toml
-
-ROBOT_MODELS_DIR = Path(__file__).resolve().parents[2] / "robot_models"
+from app.config.paths import ROBOT_MODELS_DIR
 
 
 @dataclass(frozen=True)
@@ -85,15 +85,23 @@ class CameraConfig:
         uv = np.asarray(uv, dtype=float).reshape(-1, 2)
         return np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
 
+    @functools.cached_property
+    def _focal(self) -> np.ndarray:
+        return np.array([self.fx, self.fy])
+
+    @functools.cached_property
+    def _centre(self) -> np.ndarray:
+        return np.array([self.cx, self.cy])
+
+    @functools.cached_property
+    def _size(self) -> np.ndarray:
+        return np.array([float(self.width_px), float(self.height_px)])
+
     def in_image(self, s: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
-        """Per point: inside the image, at least `margin_px` from its border."""
-        uv = self.to_pixels(s)
-        return (
-            (uv[:, 0] >= margin_px)
-            & (uv[:, 0] <= self.width_px - margin_px)
-            & (uv[:, 1] >= margin_px)
-            & (uv[:, 1] <= self.height_px - margin_px)
-        )
+        """Per point: inside the image, at least `margin_px` from its border (the pixels as `to_pixels` gives
+        them, in a third of its operations: the camera measures at every servoing step)."""
+        uv = np.asarray(s, dtype=float).reshape(-1, 2) * self._focal + self._centre
+        return ((uv >= margin_px) & (uv <= self._size - margin_px)).all(axis=1)
 
 
 @dataclass(frozen=True)

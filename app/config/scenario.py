@@ -18,7 +18,16 @@ from typing import Any
 
 import numpy as np
 
-from app.config.controller import CONTROLLERS, CORES, MODES, ControllerSettings, is_orientation
+from app.config.controller import (
+    CONTROLLERS,
+    CORES,
+    DEFAULT_PLANNER,
+    MODES,
+    PLANNERS,
+    ControllerSettings,
+    PlannerSettings,
+    is_orientation,
+)
 from app.config.errors import ConfigError
 from app.config.fields import Table, check_float, check_vector, read_toml
 from app.config.per_step import per_step_at_dt
@@ -86,6 +95,8 @@ class Scenario:
     features: str = "projected"  # "rendered": measured on MuJoCo's images of the board
     camera_hz: float = 15.0
     occlusions: tuple[Occlusion, ...] = ()
+    planner: str = "strokes"  # PLANNERS: how a large turn is planned (orientation modes)
+    mpc: PlannerSettings = field(default_factory=PlannerSettings)  # the "mpc" planner's settings ([mpc])
     source: str | None = None
     data: dict | None = None  # the validated input (after overrides): a recording keeps it to rebuild the run
 
@@ -180,8 +191,10 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
     if settings.d_activation <= settings.d_s:
         raise t.error("d_activation", f"must be larger than d_s = {settings.d_s}")
     settings = per_step_at_dt(settings)  # xi, mu, mu_posture are given per 0.01 s step (app/config/per_step.py)
-    if controller == "placo" and mode != "base_orientation":  # no gaits either
-        raise t.error("controller", "the PlaCo baseline supports mode = \"base_orientation\" only")
+    if controller == "placo" and mode == "reorient":  # the gaits are the hierarchy's
+        raise t.error("controller", 'the PlaCo baseline runs mode = "base_orientation" or "visual_servoing", '
+                                    'not "reorient"')
+    planner, mpc = _parse_planner(t, mode, controller)
     margin = t.float("image_margin_px", Scenario.image_margin_px, minimum=0.0)
     physics_dt = t.float("physics_dt", Scenario.physics_dt, positive=True, maximum=dt)
     if abs(dt / physics_dt - round(dt / physics_dt)) > 1e-9:
@@ -249,9 +262,25 @@ def parse_scenario(data: dict[str, Any], source: str | None = None, default_name
         features=features,
         camera_hz=camera_hz,
         occlusions=tuple(occlusions),
+        planner=planner,
+        mpc=mpc,
         source=source,
         data=copy.deepcopy(data),
     )
+
+
+def _parse_planner(t: Table, mode: str, controller: str) -> tuple[str, PlannerSettings]:
+    """`planner` (default: DEFAULT_PLANNER for the hierarchy in the orientation modes, else "strokes", today's)
+    and the `[mpc]` table, which may be given with any planner (a session can switch to it)."""
+    default = DEFAULT_PLANNER if controller == "hierarchy" and is_orientation(mode) else "strokes"
+    planner = t.str("planner", default, choices=PLANNERS)
+    if planner == "mpc" and controller == "placo":
+        raise t.error("planner", 'the PlaCo baseline has no MPC planner: planner = "strokes" or "none"')
+    if planner == "mpc" and not is_orientation(mode):
+        raise t.error("planner", 'the MPC planner plans orientation targets (mode = "base_orientation" or '
+                                 '"reorient"); in visual servoing planner = "strokes" (today\'s)')
+    mpc = PlannerSettings.from_dict(t.table("mpc", {}).data, t.source)
+    return planner, mpc
 
 
 def _parse_target(t: Table, mode: str, allow_at: bool = False) -> Target:

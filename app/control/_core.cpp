@@ -1,11 +1,12 @@
-// The compiled control core's binding (module app.control._core): the controller of controller.py in C++, one
-// call per step. Arrays cross the binding without copies: the step reads q, s, Z in place and writes v and the
-// step's figures into buffers allocated once, which Python reads as numpy views (`v`, `out`).
+// The compiled control core's binding (module app.control._core): HierarchicalController of controller.py in C++,
+// one call per step. It is made from its parameters (compiled.py's core_parameters: the robot, the capsules, the
+// settings, each a dict), turned here into ControllerParameters in one place. Arrays cross the binding without
+// copies: the step reads q, s, Z in place and writes v and the step's figures into buffers allocated once, which
+// Python reads as numpy views (`v`, `out`).
 #include "app/control/controller.hpp"  // first: Pinocchio's fwd.hpp sets Boost.MPL's limits
 
 #include <algorithm>
 #include <map>
-#include <sstream>
 #include <string>
 
 #include <nanobind/nanobind.h>
@@ -14,17 +15,17 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
-#include <pinocchio/serialization/model.hpp>
+
+#include "app/model/binding.hpp"
+#include "app/model/robot_model.hpp"
 
 namespace nb = nanobind;
 using namespace orbit;
 
 namespace {
 
-using Array1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using orbit::model::Array1;
 using Array2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
-using Array3 = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
-using IntArray = nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>;
 using View1 = nb::ndarray<nb::numpy, double, nb::ndim<1>>;
 using View2 = nb::ndarray<nb::numpy, double, nb::ndim<2>>;
 
@@ -34,82 +35,49 @@ enum Out : int {
   T_COLLISION, T_TASKS, T_QP, N_RELAXED, RELAXED_0, RELAXED_1, MIN_PAIR, OUT_SIZE
 };
 
-Vector vec(const Array1& a, size_t n, const char* name) {
-  if (a.shape(0) != n) {
-    std::ostringstream msg;
-    msg << name << ": expected " << n << " numbers, got " << a.shape(0);
-    throw nb::value_error(msg.str().c_str());
+Vector vec(const Array1& a, size_t n, const char* name) { return orbit::model::vector_of(a, n, name); }
+
+Vector vec(const Array1& a) { return Eigen::Map<const Vector>(a.data(), static_cast<Eigen::Index>(a.shape(0))); }
+
+// The one place the core's parameters are read: `robot` (model text, camera_frame, q_lower, q_upper, v_max, a_max,
+// base_v_max, q_d), `capsules` (capsule_arrays), `settings` (every SETTINGS name); sizes checked by name.
+ControllerParameters parameters(const nb::dict& robot, const nb::dict& capsules,
+                                const std::map<std::string, double>& settings) {
+  using orbit::model::dict_item;
+  model::JointLimits limits{vec(dict_item<Array1>(robot, "q_lower")), vec(dict_item<Array1>(robot, "q_upper")),
+                            vec(dict_item<Array1>(robot, "v_max")), vec(dict_item<Array1>(robot, "a_max")),
+                            dict_item<double>(robot, "base_v_max")};
+  model::RobotModel r(dict_item<std::string>(robot, "model"), dict_item<pinocchio::FrameIndex>(robot, "camera_frame"),
+                      std::move(limits), vec(dict_item<Array1>(robot, "q_d")));
+  auto caps = orbit::model::capsules_from(capsules, r.model);
+  ControllerSettings cs;
+  for (const auto& [name, field] : SETTINGS) {
+    const auto it = settings.find(name);
+    if (it == settings.end()) throw nb::key_error(name);
+    cs.*field = it->second;
   }
-  return Eigen::Map<const Vector>(a.data(), static_cast<Eigen::Index>(n));
+  return ControllerParameters{std::move(r), std::move(caps), cs};
 }
 
-double setting(const std::map<std::string, double>& s, const char* key) {
-  auto it = s.find(key);
-  if (it == s.end()) throw nb::key_error(key);
-  return it->second;
+RowMatrix points(const Array2& a) {
+  RowMatrix m(static_cast<Eigen::Index>(a.shape(0)), 2);
+  std::copy(a.data(), a.data() + a.size(), m.data());
+  return m;
 }
 
 struct Core {
-  Core(const std::string& model_text, int camera_frame, Array1 q_lower, Array1 q_upper, Array1 v_max, Array1 a_max,
-       double base_v_max, Array1 q_d, IntArray parent_joint, IntArray parent_frame, Array3 placement, Array1 radius,
-       Array1 length, IntArray pairs, const std::map<std::string, double>& s, int mode)
-      : controller(make(model_text, camera_frame, q_lower, q_upper, v_max, a_max, base_v_max, q_d, parent_joint,
-                        parent_frame, placement, radius, length, pairs, s, mode)),
-        out(Vector::Zero(OUT_SIZE)) {}
+  Core(const nb::dict& robot, const nb::dict& capsules, const std::map<std::string, double>& settings, int mode)
+      : controller(parameters(robot, capsules, settings), mode), out(Vector::Zero(OUT_SIZE)) {}
 
-  static Controller make(const std::string& model_text, int camera_frame, Array1 q_lower, Array1 q_upper,
-                         Array1 v_max, Array1 a_max, double base_v_max, Array1 q_d, IntArray parent_joint,
-                         IntArray parent_frame, Array3 placement, Array1 radius, Array1 length, IntArray pairs,
-                         const std::map<std::string, double>& s, int mode) {
-    pinocchio::Model model;
-    model.loadFromString(model_text);
-    const size_t n = static_cast<size_t>(model.nv - 6);
-    JointLimits lim{vec(q_lower, n, "q_lower"), vec(q_upper, n, "q_upper"), vec(v_max, n, "v_max"),
-                    vec(a_max, n, "a_max"), base_v_max};
-    CapsuleArrays caps;
-    const size_t K = radius.shape(0);
-    if (parent_joint.size() != K || parent_frame.size() != K || length.shape(0) != K || placement.shape(0) != K ||
-        placement.shape(1) != 4 || placement.shape(2) != 4)
-      throw nb::value_error("capsules: one parent joint, parent frame, 4x4 placement, radius and length each");
-    for (size_t i = 0; i < K; ++i) {
-      caps.parent_joint.push_back(static_cast<int>(parent_joint.data()[i]));
-      caps.parent_frame.push_back(static_cast<int>(parent_frame.data()[i]));
-      const Eigen::Map<const Eigen::Matrix<double, 4, 4, Eigen::RowMajor>> H(placement.data() + 16 * i);
-      caps.placement.emplace_back(Eigen::Matrix3d(H.topLeftCorner<3, 3>()), Eigen::Vector3d(H.topRightCorner<3, 1>()));
-      caps.radius.push_back(radius.data()[i]);
-      caps.length.push_back(length.data()[i]);
-    }
-    if (pairs.size() % 2) throw nb::value_error("pairs: rows of two capsule indices");
-    for (size_t p = 0; p < pairs.size() / 2; ++p) {
-      const auto i = pairs.data()[2 * p], j = pairs.data()[2 * p + 1];
-      if (i < 0 || j < 0 || static_cast<size_t>(i) >= K || static_cast<size_t>(j) >= K)
-        throw nb::value_error("pairs: capsule index out of range");
-      caps.pairs.emplace_back(static_cast<int>(i), static_cast<int>(j));
-    }
-    ControllerSettings cs;
-    cs.dt = setting(s, "dt");
-    cs.lambda = setting(s, "lambda_");
-    cs.k_posture = setting(s, "k_posture");
-    cs.k_orientation = setting(s, "k_orientation");
-    cs.eps = setting(s, "eps");
-    cs.mu = setting(s, "mu");
-    cs.mu_posture = setting(s, "mu_posture");
-    cs.eps_primary = setting(s, "eps_primary");
-    cs.d_s = setting(s, "d_s");
-    cs.d_activation = setting(s, "d_activation");
-    cs.xi = setting(s, "xi");
-    cs.brake_fraction = setting(s, "brake_fraction");
-    if (q_d.shape(0) != static_cast<size_t>(model.nq)) throw nb::value_error("q_d: expected nq numbers");
-    const Vector qd = Eigen::Map<const Vector>(q_d.data(), model.nq);
-    return Controller(model, static_cast<pinocchio::FrameIndex>(camera_frame), lim, qd, caps, cs, mode);
+  Eigen::Map<const Vector> checked_q(const Array1& q) const {
+    const auto qv = orbit::model::vector_of(q, static_cast<size_t>(controller.model().nq), "q");
+    if (!qv.allFinite()) throw nb::value_error("q: not finite");
+    return qv;
   }
 
   // Raises ValueError on a q that is not nq finite numbers (Python names it `q`).
   void step(Array1 q, nb::object s_obj, nb::object Z_obj, nb::object visible_obj, bool hold) {
-    const auto nq = static_cast<size_t>(controller.model.nq);
-    if (q.shape(0) != nq) throw nb::value_error("q: wrong size");
-    const Eigen::Map<const Vector> qv(q.data(), controller.model.nq);
-    if (!qv.allFinite()) throw nb::value_error("q: not finite");
+    const auto qv = checked_q(q);
     const RowMatrix* sp = nullptr;
     const Vector* Zp = nullptr;
     bool all_visible = false;
@@ -147,7 +115,7 @@ struct Core {
     out[MIN_PAIR] = o.min_pair;
   }
 
-  Controller controller;
+  HierarchicalController controller;
   Vector out;
   RowMatrix s_;
   Vector Z_;
@@ -180,20 +148,33 @@ NB_MODULE(_core, m) {
   m.attr("RELAXATIONS") = nb::make_tuple("self_collision_rate", "acceleration_limits");
   m.attr("MODES") = nb::make_tuple("base_orientation", "visual_servoing", "reorient");
   m.attr("SOLVER") = "daqp";
+  std::vector<std::string> settings;
+  for (const auto& [name, field] : SETTINGS) settings.emplace_back(name);
+  m.attr("SETTINGS") = settings;
 
   nb::class_<Core>(m, "Controller")
-      .def(nb::init<const std::string&, int, Array1, Array1, Array1, Array1, double, Array1, IntArray, IntArray,
-                    Array3, Array1, Array1, IntArray, const std::map<std::string, double>&, int>(),
-           nb::arg("model"), nb::arg("camera_frame"), nb::arg("q_lower"), nb::arg("q_upper"), nb::arg("v_max"),
-           nb::arg("a_max"), nb::arg("base_v_max"), nb::arg("q_d"), nb::arg("parent_joint"),
-           nb::arg("parent_frame"), nb::arg("placement"), nb::arg("radius"), nb::arg("length"), nb::arg("pairs"),
-           nb::arg("settings"), nb::arg("mode"))
+      .def(nb::init<const nb::dict&, const nb::dict&, const std::map<std::string, double>&, int>(), nb::arg("robot"),
+           nb::arg("capsules"), nb::arg("settings"), nb::arg("mode"))
       .def("step", &Core::step, nb::arg("q"), nb::arg("s").none(), nb::arg("Z").none(), nb::arg("visible").none(),
            nb::arg("hold"), "One control step: writes `v` and `out`.")
-      .def_prop_rw("fail_every_solve", [](Core& c) { return c.controller.hierarchy.solver.fail_every_solve; },
-                   [](Core& c, bool b) { c.controller.hierarchy.solver.fail_every_solve = b; },
+      .def_prop_rw("fail_every_solve", [](Core& c) { return c.controller.hierarchy.backend.fail_every_solve; },
+                   [](Core& c, bool b) { c.controller.hierarchy.backend.fail_every_solve = b; },
                    "Tests only: every QP fails (the fallback's path), as test_fallbacks' FailingBackend.")
       .def("reset", [](Core& c) { c.controller.reset(); })
+      .def("seed_targets",
+           [](Core& c, Array1 q, nb::object s) {
+             const auto qv = c.checked_q(q);
+             if (s.is_none()) {
+               c.controller.seed_targets(qv, nullptr);
+               return;
+             }
+             const RowMatrix points_s = points(nb::cast<Array2>(s));
+             c.controller.seed_targets(qv, &points_s);
+           },
+           nb::arg("q"), nb::arg("s").none(), "Targets where the robot is at q: the base's orientation, the features s.")
+      .def_prop_ro("R_des",
+                   [](Core& c) { return copy_matrix(Matrix(c.controller.orientation.R_des)); }, nb::rv_policy::move,
+                   "The orientation target in force (a copy).")
       .def_prop_ro("v", [](Core& c) { return view(c.controller.v); }, nb::rv_policy::reference_internal)
       .def_prop_ro("v_prev", [](Core& c) { return view(c.controller.v_prev); }, nb::rv_policy::reference_internal)
       .def_prop_ro("d_prev", [](Core& c) { return view(c.controller.d_prev); }, nb::rv_policy::reference_internal)
@@ -212,7 +193,7 @@ NB_MODULE(_core, m) {
            })
       .def("set_stroke_reference",
            [](Core& c, Array1 q_ref, Array1 v_ref) {
-             const auto n = static_cast<size_t>(c.controller.model.nv - 6);
+             const auto n = static_cast<size_t>(c.controller.model().nv - 6);
              c.controller.stroke.q_ref = vec(q_ref, n, "q_ref");
              c.controller.stroke.v_ref = vec(v_ref, n, "v_ref");
            })
@@ -221,11 +202,7 @@ NB_MODULE(_core, m) {
              auto& vis = c.controller.visual;
              vis.has_s_d = !s_d.is_none();
              vis.has_s_dot_d = !s_dot_d.is_none();
-             if (vis.has_s_d) {
-               const auto a = nb::cast<Array2>(s_d);
-               vis.s_d.resize(static_cast<Eigen::Index>(a.shape(0)), 2);
-               std::copy(a.data(), a.data() + a.size(), vis.s_d.data());
-             }
+             if (vis.has_s_d) vis.s_d = points(nb::cast<Array2>(s_d));
              if (vis.has_s_dot_d) {
                const auto a = nb::cast<Array2>(s_dot_d);
                vis.s_dot_d = Eigen::Map<const Vector>(a.data(), static_cast<Eigen::Index>(a.size()));
@@ -245,8 +222,8 @@ NB_MODULE(_core, m) {
            [](Core& c) {
              const auto& ctl = c.controller;
              return nb::make_tuple(copy_vector(ctl.res.lb), copy_vector(ctl.res.ub), copy_vector(ctl.res.h),
-                                   copy_matrix(ctl.coll.G), ctl.coll.active, copy_vector(ctl.limits.lb_acc),
-                                   copy_vector(ctl.limits.ub_acc), copy_vector(ctl.coll.d_all));
+                                   copy_matrix(ctl.coll.G), ctl.coll.active, copy_vector(ctl.acceleration.lb),
+                                   copy_vector(ctl.acceleration.ub), copy_vector(ctl.coll.d_all));
            },
            "The last step's bounds in force (lb, ub, h), damper rows G and their pairs, acceleration bounds and "
            "distances: copies, for displays and tests (off the control step's path).");

@@ -1,7 +1,10 @@
-// Controller::step: see controller.hpp (and controller.py, the reference, step for step).
+// HierarchicalController::step: see controller.hpp (and controller.py, the reference, step for step).
 #include "app/control/controller.hpp"
 
 #include <chrono>
+#include <utility>
+
+#include "app/model/momentum.hpp"
 
 namespace orbit {
 
@@ -11,30 +14,45 @@ double now() {
 }
 }  // namespace
 
-Controller::Controller(const pinocchio::Model& model_in, pinocchio::FrameIndex camera_frame, const JointLimits& lim,
-                       const Vector& q_d, const CapsuleArrays& capsules, const ControllerSettings& s, int mode)
-    : model(model_in), settings(s), mode(mode), state(model, camera_frame),
-      orientation(model.nv, s.k_orientation), visual(s.lambda), posture(q_d, s.k_posture), hold_task(model.nv - 6),
-      stroke(model.nv - 6),
-      collision(capsules, s.d_s, s.d_activation, s.xi, lim.a_max, s.dt, s.brake_fraction),
-      limits(lim, model.nv, s.dt, s.xi), hierarchy(model.nv, s.eps_primary), v_prev(Vector::Zero(model.nv)),
-      d_prev(Vector::Zero(static_cast<Eigen::Index>(collision.n_pairs()))), v(Vector::Zero(model.nv)) {}
+HierarchicalController::HierarchicalController(ControllerParameters parameters, int mode)
+    : params(std::move(parameters)), mode(mode), state(params.robot.model, params.robot.camera_frame_id),
+      orientation(model().nv, params.settings.k_orientation), visual(params.settings.lambda),
+      posture(params.robot.q_d, params.settings.k_posture), hold_task(model().nv - 6), stroke(model().nv - 6),
+      limits(params.robot.limits, model().nv, params.settings.dt, params.settings.xi),
+      acceleration(params.robot.limits, model().nv, params.settings.dt),
+      collision(params.capsules, params.settings.d_s, params.settings.d_activation, params.settings.xi,
+                params.robot.limits.a_max, params.settings.dt, params.settings.brake_fraction),
+      hierarchy(model().nv, params.settings.eps_primary), v_prev(Vector::Zero(model().nv)),
+      d_prev(Vector::Zero(static_cast<Eigen::Index>(collision.n_pairs()))), v(Vector::Zero(model().nv)),
+      constraints_(4) {}
 
-void Controller::reset() {
+void HierarchicalController::reset() {
   v_prev.setZero();
   has_d_prev = false;
 }
 
-void Controller::step(const Eigen::Ref<const Vector>& q, const RowMatrix* s, const Vector* Z, bool all_visible,
-                      bool hold) {
+void HierarchicalController::seed_targets(const Eigen::Ref<const Vector>& q, const RowMatrix* s) {
+  state.update(q);
+  orientation.R_des = state.R_base;
+  if (s != nullptr) {
+    visual.s_d = *s;
+    visual.has_s_d = true;
+  }
+}
+
+void HierarchicalController::step(const Eigen::Ref<const Vector>& q, const RowMatrix* s, const Vector* Z,
+                                  bool all_visible, bool hold) {
+  const ControllerSettings& settings = params.settings;
   const double t0 = now();
   state.update(q);
   const double t1 = now();
-  collision.rows(state, has_d_prev ? &d_prev : nullptr, coll);
+  constraints_[3] = collision.rows(state, has_d_prev ? &d_prev : nullptr, coll);
   d_prev = coll.d_all;
   has_d_prev = true;
   const double t2 = now();
-  limits.bounds(state, v_prev);
+  constraints_[0] = momentum.rows(state);
+  constraints_[1] = limits.rows(state);
+  constraints_[2] = acceleration.rows(state, v_prev);
   bool lost = false;
   const bool orientation_mode = mode == BASE_ORIENTATION || mode == REORIENT;
   TaskRows task1;
@@ -52,10 +70,9 @@ void Controller::step(const Eigen::Ref<const Vector>& q, const RowMatrix* s, con
   TaskRows task2;
   const bool level2 = !(hold || stroking);
   if (level2) task2 = posture.rows(state);
-  const HardConstraints c{&state.Ag, &coll.G, &coll.h, &coll.h_max, &limits.lb, &limits.ub, &limits.lb_acc,
-                          &limits.ub_acc};
   const double t3 = now();
-  hierarchy.solve(task1, level2 ? &task2 : nullptr, settings.eps, c, v_prev, settings.mu, settings.mu_posture, res);
+  hierarchy.solve(task1, level2 ? &task2 : nullptr, settings.eps, constraints_, v_prev, settings.mu,
+                  settings.mu_posture, res);
   const double t4 = now();
 
   if (res.failed) {
@@ -89,15 +106,15 @@ void Controller::step(const Eigen::Ref<const Vector>& q, const RowMatrix* s, con
   out.t_qp = t4 - t3;
 }
 
-void Controller::decelerate() {
-  const auto n = model.nv - 6;
+void HierarchicalController::decelerate() {
+  const auto n = model().nv - 6;
   v = v_prev;
   for (Eigen::Index i = 0; i < n; ++i) {
-    const double step = limits.limits.a_max[i] * settings.dt, vi = v[6 + i];
+    const double step = params.robot.limits.a_max[i] * params.settings.dt, vi = v[6 + i];
     const double braked = vi - std::min(std::max(vi, -step), step);
     v[6 + i] = std::min(std::max(braked, limits.lb[6 + i]), limits.ub[6 + i]);
   }
-  v.head<6>() = base_velocity_from_momentum(state.Ag, v.tail(n));
+  v.head<6>() = model::base_velocity_from_momentum(state.Ag, v.tail(n));
 }
 
 }  // namespace orbit

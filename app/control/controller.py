@@ -3,7 +3,9 @@
 It owns, explicitly, the only state carried between steps: the previous command `v_prev` (for the acceleration
 limits), the previous capsule distances (for the dampers' approach speeds), the mode and the targets; and, for
 display only, the last step's solution (`active_constraints`). Everything else is recomputed from `q` and the
-measured features each step.
+measured features each step. The tasks (`tasks/`) give `TaskRows`; the constraints (`constraints/`) give one
+`ConstraintRows` each, and the hierarchy takes their list. `app.control.compiled.CompiledController` is its C++
+twin (`controller.hpp`, `HierarchicalController`); both implement `app.control.protocol.ControlCore`.
 """
 
 from __future__ import annotations
@@ -13,13 +15,15 @@ import time
 import numpy as np
 
 from app.config.controller import ControllerSettings, check_mode
-from app.config.errors import ConfigError
-from app.config.fields import check_float
+from app.config.errors import Refusal
+from app.control import checks
+from app.control.constraints import acceleration_limits, self_collision
+from app.control.constraints.acceleration_limits import AccelerationLimitConstraint
 from app.control.constraints.joint_limits import JointLimitConstraint
 from app.control.constraints.momentum import MomentumConstraint
 from app.control.constraints.self_collision import SelfCollisionConstraint
-from app.control.hierarchy import HardConstraints, StrictHierarchy
-from app.control.kinematics import KinematicState, base_velocity_from_momentum
+from app.control.hierarchy import StrictHierarchy
+from app.control.kinematics import KinematicState
 from app.control.qp import make_backend
 from app.control.tasks.base_orientation import BaseOrientationTask
 from app.control.tasks.posture import HoldTask, PostureTask
@@ -28,10 +32,12 @@ from app.control.tasks.visual_servoing import VisualServoingTask
 from app.control.types import StepResult
 from app.model.camera import FeatureMeasurement
 from app.model.capsules import CapsuleSet
+from app.model.momentum import base_velocity_from_momentum
 from app.model.robot_model import RobotModel
 
 _ACTIVE_TOL = 1e-7
-_EYE3 = np.eye(3)
+# The relaxations of this controller's constraints, in the order the hierarchy takes them (the core's RELAXATIONS).
+RELAXATION_ORDER = (self_collision.RELAXATION, acceleration_limits.RELAXATION)
 
 
 class HierarchicalController:
@@ -60,6 +66,7 @@ class HierarchicalController:
             settings.brake_fraction,
         )
         self.limits = JointLimitConstraint(robot.limits, nv, settings.dt, settings.xi)
+        self.acceleration = AccelerationLimitConstraint(robot.limits, nv, settings.dt)
         self.hierarchy = StrictHierarchy(nv, make_backend(settings.solver), eps1=settings.eps_primary)
         self.v_prev = np.zeros(nv)
         self._d_prev: np.ndarray | None = None  # capsule pair distances at the previous step
@@ -80,40 +87,22 @@ class HierarchicalController:
             self.visual.s_d = features.s.copy()
 
     def set_mode(self, mode: str, q: np.ndarray, features: FeatureMeasurement | None = None) -> None:
-        self.mode = check_mode(mode)
+        self.mode = check_mode(mode, Refusal)
         self.seed_targets(q, features)
 
     def set_orientation_target(self, R_des: np.ndarray) -> None:
-        R = np.asarray(R_des, dtype=float)
-        # A session sets its target every step: this check costs 18 us, np.allclose alone took 40.
-        if R.shape != (3, 3) or not np.isfinite(R).all() or np.abs(R.T @ R - _EYE3).max() > 1e-6 \
-                or np.linalg.det(R) <= 0.0:
-            raise ConfigError("target", "the orientation target must be a finite 3x3 rotation matrix")
-        self.orientation.R_des = R.copy()
+        self.orientation.R_des = checks.checked_rotation(R_des).copy()
 
     def set_feature_target(self, s_d: np.ndarray, s_dot_d: np.ndarray | None = None) -> None:
-        s_d = np.asarray(s_d, dtype=float)
-        n = len(self.visual.s_d) if self.visual.s_d is not None else len(s_d)
-        if s_d.shape != (n, 2) or not np.all(np.isfinite(s_d)):
-            raise ConfigError("target", f"desired features must be {n} finite image points (x, y)")
-        if s_dot_d is not None:
-            s_dot_d = np.asarray(s_dot_d, dtype=float)
-            if s_dot_d.shape != s_d.shape or not np.all(np.isfinite(s_dot_d)):
-                raise ConfigError("target", f"desired feature velocities must be {n} finite (x, y) pairs")
+        s_d, s_dot_d = checks.checked_feature_target(s_d, s_dot_d, self.visual.s_d)
         self.visual.s_d = s_d.copy()
         self.visual.s_dot_d = s_dot_d
 
     def set_gains(self, lambda_: float | None = None, k_posture: float | None = None,
                   k_orientation: float | None = None, d_s: float | None = None) -> None:
         """Live gain changes; all are checked before any is applied."""
-        if lambda_ is not None:
-            lambda_ = check_float("lambda", lambda_, positive=True, maximum=100.0)
-        if k_posture is not None:
-            k_posture = check_float("k_posture", k_posture, minimum=0.0, maximum=100.0)
-        if k_orientation is not None:
-            k_orientation = check_float("k_orientation", k_orientation, positive=True, maximum=100.0)
-        if d_s is not None:
-            d_s = check_float("d_s", d_s, minimum=0.0, maximum=self.collision.d_activation - 1e-3)
+        lambda_, k_posture, k_orientation, d_s = checks.checked_gains(lambda_, k_posture, k_orientation, d_s,
+                                                                      self.collision.d_activation)
         if lambda_ is not None:
             self.visual.lambda_ = lambda_
         if k_posture is not None:
@@ -124,10 +113,7 @@ class HierarchicalController:
             self.collision.d_s = d_s
 
     def _checked_q(self, q: np.ndarray) -> np.ndarray:
-        q = np.asarray(q, dtype=float)
-        if q.shape != (self.robot.nq,) or not np.isfinite(q).all():
-            raise ConfigError("q", f"configuration must be {self.robot.nq} finite numbers")
-        return q
+        return checks.checked_q(q, self.robot.nq)
 
     # --- the control step -----------------------------------------------------------------------------------
     def step(self, q: np.ndarray, features: FeatureMeasurement | None = None, hold: bool = False) -> StepResult:
@@ -136,13 +122,14 @@ class HierarchicalController:
         clock = time.perf_counter
         t0 = clock()
         state = self.state
-        state.update(self._checked_q(q))
+        state.update(checks.checked_q(q, self.robot.nq))
         t1 = clock()
         coll = self.collision.rows(state, self._d_prev)
         self._d_prev = coll.d_all
         t2 = clock()
-        lb, ub, lb_acc, ub_acc = self.limits.bounds(state, self.v_prev)
-        A, b = self.momentum.rows(state)
+        momentum = self.momentum.rows(state)
+        limits = self.limits.rows(state)
+        acceleration = self.acceleration.rows(state, self.v_prev)
         lost = False
         if hold:
             task1 = self.hold.rows(state)
@@ -156,20 +143,20 @@ class HierarchicalController:
         else:
             task1 = self.visual.rows(state, features)
         task2 = None if hold or self.stroking else self.posture.rows(state)
-        constraints = HardConstraints(A, b, coll.G, coll.h, coll.h_max, lb, ub, lb_acc, ub_acc)
+        constraints = [momentum, limits, acceleration, coll]
         t3 = clock()
         res = self.hierarchy.solve(task1, task2, self.settings.eps, constraints, self.v_prev, self.settings.mu,
                                    self.settings.mu_posture)
         t4 = clock()
 
         if res.failed:
-            v = self._decelerate(lb, ub)
+            v = self._decelerate(limits.lb, limits.ub)
             status = "qp_failed"
         else:
             v = res.v
             status = "hold" if hold else ("relaxed" if res.relaxed else "ok")
         self.v_prev = v.copy()
-        self._last = (v, res, coll, lb_acc.copy(), ub_acc.copy())
+        self._last = (v, res, coll, acceleration.lb.copy(), acceleration.ub.copy())
         error = task1.error
         if (hold or self.stroking) and self.mode in ("base_orientation", "reorient"):
             error = self.orientation.rows(state).error
@@ -179,7 +166,7 @@ class HierarchicalController:
             v=v,
             status=status,
             task_error=error,
-            momentum_residual=float(np.linalg.norm(A @ v)),
+            momentum_residual=float(np.linalg.norm(momentum.A @ v)),
             min_distance=coll.min_distance,
             relaxed=tuple(res.relaxed),
             features_visible=not lost,
@@ -204,24 +191,30 @@ class HierarchicalController:
     def active_constraints(self) -> tuple[str, ...]:
         """Names of the constraints binding at the last step's solution (for a QP status display; computed on
         demand, off the control step's path)."""
-        if self._last is None or self._last[1].failed:
-            return ()
-        v, res, coll, lb_acc, ub_acc = self._last
-        names = []
-        joints = self.robot.joint_names
-        lim = self.robot.limits
-        at_ub = np.flatnonzero(v[6:] >= res.ub - _ACTIVE_TOL)
-        at_lb = np.flatnonzero(v[6:] <= res.lb + _ACTIVE_TOL)
-        for i in np.concatenate([at_ub, at_lb]):
-            bound = res.ub[i] if i in at_ub else res.lb[i]
-            if abs(abs(bound) - lim.v_max[i]) <= _ACTIVE_TOL:
-                kind = "velocity"
-            elif abs(bound - (ub_acc[6 + i] if i in at_ub else lb_acc[6 + i])) <= _ACTIVE_TOL:
-                kind = "acceleration"
-            else:
-                kind = "position"
-            names.append(f"{kind}:{joints[i]}")
-        if len(coll.names):
-            binding = np.flatnonzero(coll.G @ v >= res.h - _ACTIVE_TOL)
-            names.extend(f"collision:{coll.names[k]}" for k in binding)
-        return tuple(names)
+        return active_constraint_names(self.robot, self._last)
+
+
+def active_constraint_names(robot: RobotModel, last) -> tuple[str, ...]:
+    """The constraints binding at a step's solution `last` = (v, the hierarchy's result, the damper rows, the
+    acceleration bounds): `position:`, `velocity:` or `acceleration:` and the joint, `collision:` and the pair."""
+    if last is None or last[1].failed:
+        return ()
+    v, res, coll, lb_acc, ub_acc = last
+    names = []
+    joints = robot.joint_names
+    lim = robot.limits
+    at_ub = np.flatnonzero(v[6:] >= res.ub - _ACTIVE_TOL)
+    at_lb = np.flatnonzero(v[6:] <= res.lb + _ACTIVE_TOL)
+    for i in np.concatenate([at_ub, at_lb]):
+        bound = res.ub[i] if i in at_ub else res.lb[i]
+        if abs(abs(bound) - lim.v_max[i]) <= _ACTIVE_TOL:
+            kind = "velocity"
+        elif abs(bound - (ub_acc[6 + i] if i in at_ub else lb_acc[6 + i])) <= _ACTIVE_TOL:
+            kind = "acceleration"
+        else:
+            kind = "position"
+        names.append(f"{kind}:{joints[i]}")
+    if len(coll.names):
+        binding = np.flatnonzero(coll.G @ v >= res.h - _ACTIVE_TOL)
+        names.extend(f"collision:{coll.names[k]}" for k in binding)
+    return tuple(names)

@@ -3,13 +3,96 @@
 
 #include <algorithm>
 #include <limits>
+#include <stdexcept>
 
 namespace orbit {
+
+namespace {
+
+// The arrays `get` reads off each unit, one under the other (one unit: its own).
+template <class Array, class Get>
+const Array* stacked(const std::vector<const ConstraintRows*>& units, Get get, Array& buffer) {
+  if (units.size() == 1) return get(*units[0]);
+  Eigen::Index rows = 0;
+  for (const auto* u : units) rows += get(*u)->rows();
+  buffer.resize(rows, get(*units[0])->cols());
+  rows = 0;
+  for (const auto* u : units) {
+    buffer.middleRows(rows, get(*u)->rows()) = *get(*u);
+    rows += get(*u)->rows();
+  }
+  return &buffer;
+}
+
+// The bounds of every unit, intersected (one unit: its own; none: unbounded, nv).
+void intersected(const std::vector<const ConstraintRows*>& units, int nv, Vector& lb, Vector& ub, const Vector*& lo,
+                 const Vector*& hi) {
+  if (units.size() == 1) {
+    lo = units[0]->lb;
+    hi = units[0]->ub;
+    return;
+  }
+  lb.setConstant(nv, -std::numeric_limits<double>::infinity());
+  ub.setConstant(nv, std::numeric_limits<double>::infinity());
+  for (const auto* u : units) {
+    lb = lb.cwiseMax(*u->lb);
+    ub = ub.cwiseMin(*u->ub);
+  }
+  lo = &lb;
+  hi = &ub;
+}
+
+void relaxations(const std::vector<const ConstraintRows*>& units, std::vector<int>& names) {
+  names.clear();
+  for (const auto* u : units)
+    if (u->relaxation != NONE && std::find(names.begin(), names.end(), u->relaxation) == names.end())
+      names.push_back(u->relaxation);
+}
+
+void append_new(const std::vector<int>& names, std::vector<int>& relaxed) {
+  for (int r : names)
+    if (std::find(relaxed.begin(), relaxed.end(), r) == relaxed.end()) relaxed.push_back(r);
+}
+
+}  // namespace
 
 StrictHierarchy::StrictHierarchy(int nv, double eps1, double w_slack)
     : n(nv - 6), nv(nv), eps1(eps1), w_slack(w_slack), N_(Matrix::Zero(nv, nv - 6)),
       eye_(Matrix::Identity(nv - 6, nv - 6)) {
   N_.bottomRows(n).setIdentity();
+}
+
+const HardConstraints& StrictHierarchy::gather(const std::vector<ConstraintRows>& constraints) {
+  eq_.clear();
+  ineq_.clear();
+  hard_.clear();
+  soft_.clear();
+  for (const auto& r : constraints) {
+    if (r.kind == EQUALITY)
+      eq_.push_back(&r);
+    else if (r.kind == INEQUALITY)
+      ineq_.push_back(&r);
+    else
+      (r.relaxation == NONE ? hard_ : soft_).push_back(&r);
+  }
+  if (eq_.empty()) throw std::invalid_argument("hierarchy: no equality rows to eliminate the base through");
+  c_.A = stacked(eq_, [](const ConstraintRows& r) { return r.A; }, A_all_);
+  if (ineq_.empty()) {
+    G_all_.resize(0, nv);
+    h_all_.resize(0);
+    c_.G = &G_all_;
+    c_.h = c_.h_max = &h_all_;
+  } else {
+    c_.G = stacked(ineq_, [](const ConstraintRows& r) { return r.G; }, G_all_);
+    c_.h = stacked(ineq_, [](const ConstraintRows& r) { return r.h; }, h_all_);
+    c_.h_max = stacked(ineq_, [](const ConstraintRows& r) { return r.relaxation == NONE ? r.h : r.h_max; },
+                       h_max_all_);
+  }
+  intersected(hard_, nv, lb_all_, ub_all_, c_.lb, c_.ub);
+  intersected(soft_, nv, lb_soft_, ub_soft_, c_.lb_acc, c_.ub_acc);
+  relaxations(ineq_, c_.rate_relaxations);
+  relaxations(soft_, c_.bound_relaxations);
+  return c_;
 }
 
 void StrictHierarchy::eliminate_base(const HardConstraints& c) {
@@ -80,7 +163,7 @@ bool StrictHierarchy::qp_solve(const Matrix& P, const Vector& q, const RowMatrix
   qp_.h = h;
   qp_.lb = lb;
   qp_.ub = ub;
-  return solver.solve(qp_, x);
+  return backend.solve(qp_, x);
 }
 
 bool StrictHierarchy::exact(const TaskRows& task1, const TaskRows& task2, double eps2, const HardConstraints& c,
@@ -93,7 +176,7 @@ bool StrictHierarchy::exact(const TaskRows& task1, const TaskRows& task2, double
   qp_.b = *task1.target;
   level2_cost(task2, eps2, v_prev, mu2, qp_.P, qp_.q);
   Vector x;
-  if (!solver.solve(qp_, x)) return false;
+  if (!backend.solve(qp_, x)) return false;
   v_of(x, out.v);
   out.relaxed.clear();
   out.level2_ok = true;
@@ -150,8 +233,10 @@ bool StrictHierarchy::solve_slack(const Matrix& P1, const Vector& q1, const Hard
   return true;
 }
 
-void StrictHierarchy::solve(const TaskRows& task1, const TaskRows* task2, double eps2, const HardConstraints& c,
-                            const Vector& v_prev, double mu, double mu2, HierarchyResult& out) {
+void StrictHierarchy::solve(const TaskRows& task1, const TaskRows* task2, double eps2,
+                            const std::vector<ConstraintRows>& constraints, const Vector& v_prev, double mu, double mu2,
+                            HierarchyResult& out) {
+  const HardConstraints& c = gather(constraints);
   eliminate_base(c);
   if (task2 != nullptr && task1.exact_first && exact_first && exact(task1, *task2, eps2, c, v_prev, mu2, out))
     return;
@@ -163,7 +248,7 @@ void StrictHierarchy::solve(const TaskRows& task1, const TaskRows* task2, double
   out.failed = false;
 
   Vector lb, ub;
-  if (box(red_lb, red_ub, c.lb_acc->tail(n), c.ub_acc->tail(n), lb, ub)) out.relaxed.push_back(ACCELERATION_LIMITS);
+  if (box(red_lb, red_ub, c.lb_acc->tail(n), c.ub_acc->tail(n), lb, ub)) append_new(c.bound_relaxations, out.relaxed);
   Vector d_used = *c.h;
   bool d_relaxed = false;
   Matrix P1;
@@ -175,14 +260,13 @@ void StrictHierarchy::solve(const TaskRows& task1, const TaskRows* task2, double
   }
   Vector x1, la, ua;
   bool ok = qp_solve(P1, q1, nullptr, nullptr, G_, h_, lb, ub, x1);
-  if (!ok && k) {
-    out.relaxed.push_back(SELF_COLLISION_RATE);
+  if (!ok && k && !c.rate_relaxations.empty()) {
+    append_new(c.rate_relaxations, out.relaxed);
     ok = solve_slack(P1, q1, c, lb, ub, false, x1, la, ua, d_used);
     d_relaxed = ok;
   }
   if (!ok) {
-    if (std::find(out.relaxed.begin(), out.relaxed.end(), ACCELERATION_LIMITS) == out.relaxed.end())
-      out.relaxed.push_back(ACCELERATION_LIMITS);
+    append_new(c.bound_relaxations, out.relaxed);
     ok = solve_slack(P1, q1, c, red_lb, red_ub, true, x1, la, ua, d_used);
     if (ok) {
       d_relaxed = true;

@@ -12,18 +12,20 @@ When the primary task has full row rank and can be met exactly under the hard co
 almost every step), the hierarchy is one QP: level 2 with `J1 v = t1` as an equality. It is tried first; if it
 is infeasible, the two levels are solved in turn (there `eps1` and `mu` apply).
 
-Hard constraints: momentum `A v = b`, dampers `G v <= h` (self-collision), bounds from position and velocity
-limits, and acceleration bounds. `v = 0` satisfies all but the acceleration bounds and the dampers of pairs
-already closer than `d_s` (asked to separate), so a level-1 QP can only be infeasible through those (typically a
-damper whose row turns faster than the joints can brake). Relaxation, in this fixed order, each counted by name:
+Hard constraints: a list of `ConstraintRows`, one per unit (constraints/): momentum `A v = b`, dampers `G v <= h`
+(self-collision), bounds from position and velocity limits, and acceleration bounds. `v = 0` satisfies all but
+the acceleration bounds and the dampers of pairs already closer than `d_s` (asked to separate), so a level-1 QP
+can only be infeasible through those (typically a damper whose row turns faster than the joints can brake).
+Relaxation, in this fixed order, each counted under the name its unit gives (`ConstraintRows.relaxation`):
 
-0. `acceleration_limits`, before solving: where a joint's acceleration interval misses its position/velocity
-   interval, the smallest widening that meets it (closed form, per joint).
-1. `self_collision_rate`: the damper rows get slacks `G v <= h + s`, `s >= 0`, weighted `w_slack ||s||^2` and
-   capped at `h + s <= h_max`, the speed that would reach `d_s` in one step: the approach *rate* is relaxed,
-   never the safety distance.
-2. `acceleration_limits`: every acceleration bound gets a slack too (`|v - v_prev| <= a_max dt + s`): the least
-   overshoot that restores feasibility, the damper slacks then nearly free up to their caps.
+0. the relaxable bounds (`acceleration_limits`), before solving: where a joint's acceleration interval misses its
+   position/velocity interval, the smallest widening that meets it (closed form, per joint).
+1. the relaxable inequalities (`self_collision_rate`): the damper rows get slacks `G v <= h + s`, `s >= 0`,
+   weighted `w_slack ||s||^2` and capped at `h + s <= h_max`, the speed that would reach `d_s` in one step: the
+   approach *rate* is relaxed, never the safety distance.
+2. the relaxable bounds (`acceleration_limits`): every acceleration bound gets a slack too (`|v - v_prev| <=
+   a_max dt + s`): the least overshoot that restores feasibility, the damper slacks then nearly free up to their
+   caps.
 
 Level 2 inherits the relaxed bounds (the level-1 slacks are added to the right-hand sides), so it is feasible
 whenever level 1 is; should it fail numerically, v1 is used. If level 1 fails after every relaxation, the
@@ -37,10 +39,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import lapack
 
+from app.control.constraints.constraint_rows import EQUALITY, INEQUALITY, ConstraintRows
 from app.control.qp import QP, QPBackend
-from app.control.tasks import TaskRows
-
-RELAXATION_ORDER = ("self_collision_rate", "acceleration_limits")
+from app.control.tasks.task_rows import TaskRows
 
 
 def solve_small(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -53,6 +54,10 @@ def solve_small(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 @dataclass
 class HardConstraints:
+    """A step's constraint rows as the hierarchy solves them: the equalities (`A v = b`) and the inequalities
+    (`G v <= h`, up to `h_max` when relaxed) stacked; the hard bounds (`lb`, `ub`) and the relaxable ones
+    (`lb_acc`, `ub_acc`) each intersected; the names each relaxation is counted under."""
+
     A: np.ndarray
     b: np.ndarray
     G: np.ndarray
@@ -62,6 +67,45 @@ class HardConstraints:
     ub: np.ndarray
     lb_acc: np.ndarray
     ub_acc: np.ndarray
+    rate_relaxations: tuple[str, ...] = ()  # of the inequality units that may be relaxed
+    bound_relaxations: tuple[str, ...] = ()  # of the relaxable bound units
+
+    @classmethod
+    def of(cls, rows: list[ConstraintRows]) -> HardConstraints:
+        """From one `ConstraintRows` per unit. With one unit of a form, its arrays are used as they are."""
+        eq, ineq, hard, soft = [], [], [], []
+        for r in rows:
+            (eq if r.kind == EQUALITY else ineq if r.kind == INEQUALITY else soft if r.relaxation else hard).append(r)
+        if len(eq) == len(ineq) == len(hard) == len(soft) == 1:  # the controller's step: one unit of each form
+            (e,), (i,), (box,), (acc,) = eq, ineq, hard, soft
+            return cls(e.A, e.b, i.G, i.h, i.h_max if i.relaxation else i.h, box.lb, box.ub, acc.lb, acc.ub,
+                       (i.relaxation,) if i.relaxation else (), (acc.relaxation,))
+        if not eq:
+            raise ValueError("the hierarchy eliminates the base through equality rows: there are none")
+        A, b = _stacked([r.A for r in eq]), _stacked([r.b for r in eq])
+        nv = A.shape[1]
+        G = _stacked([r.G for r in ineq]) if ineq else np.zeros((0, nv))
+        h = _stacked([r.h for r in ineq]) if ineq else np.zeros(0)
+        h_max = _stacked([r.h_max if r.relaxation else r.h for r in ineq]) if ineq else np.zeros(0)
+        lb, ub = _intersected(hard, nv)
+        lb_acc, ub_acc = _intersected(soft, nv)
+        return cls(A, b, G, h, h_max, lb, ub, lb_acc, ub_acc, _names(ineq), _names(soft))
+
+
+def _stacked(arrays: list[np.ndarray]) -> np.ndarray:
+    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+
+
+def _intersected(rows: list[ConstraintRows], nv: int) -> tuple[np.ndarray, np.ndarray]:
+    if len(rows) == 1:
+        return rows[0].lb, rows[0].ub
+    if not rows:
+        return np.full(nv, -np.inf), np.full(nv, np.inf)
+    return np.maximum.reduce([r.lb for r in rows]), np.minimum.reduce([r.ub for r in rows])
+
+
+def _names(rows: list[ConstraintRows]) -> tuple[str, ...]:
+    return tuple(dict.fromkeys(r.relaxation for r in rows if r.relaxation))
 
 
 @dataclass
@@ -190,11 +234,13 @@ class StrictHierarchy:
         task1: TaskRows,
         task2: TaskRows | None,
         eps2: float,
-        c: HardConstraints,
+        constraints: list[ConstraintRows],
         v_prev: np.ndarray | None = None,
         mu: float = 0.0,
         mu2: float = 0.0,
     ) -> HierarchyResult:
+        """Both levels under `constraints`, one `ConstraintRows` per unit (see `HardConstraints.of`)."""
+        c = HardConstraints.of(constraints)
         self._eliminate_base(c)
         if task2 is not None and task1.exact_first and self.exact_first:
             result = self._exact_first(task1, task2, eps2, c, v_prev, mu2)
@@ -206,19 +252,18 @@ class StrictHierarchy:
         # Attempt 1: all hard. Attempt 2: damper rates relaxed. Attempt 3: acceleration bounds too.
         lb, ub, missed = self._box(red.lb, red.ub, red.la, red.ua)
         if missed:
-            relaxed.append("acceleration_limits")
+            relaxed.extend(c.bound_relaxations)
         d_used = red.d
         P1, q1 = self._reduce_task(task1, self.eps1)
         if mu > 0.0 and v_prev is not None:
             P1 = P1 + mu * self._eye
             q1 = q1 - mu * v_prev[6:]
         x1 = self._solve(P1, q1, None, None, red.G, red.h, lb, ub)
-        if x1 is None and len(red.d):
-            relaxed.append("self_collision_rate")
+        if x1 is None and len(red.d) and c.rate_relaxations:
+            relaxed.extend(c.rate_relaxations)
             x1, _, _, d_used = self._solve_slack(P1, q1, red, lb, ub, soften_acc=False)
         if x1 is None:
-            if "acceleration_limits" not in relaxed:
-                relaxed.append("acceleration_limits")
+            relaxed.extend(name for name in c.bound_relaxations if name not in relaxed)
             x1, la, ua, d_used = self._solve_slack(P1, q1, red, red.lb, red.ub, soften_acc=True)
             if x1 is not None:
                 lb, ub = np.maximum(red.lb, la), np.minimum(red.ub, ua)

@@ -84,10 +84,4 @@ struct KinematicState {
   pinocchio::SE3 oMc_;
 };
 
-// v_b = -A_b^-1 A_j v_j: the base velocity (LOCAL) that keeps Ag [v_b; v_j] = 0.
-inline Eigen::Matrix<double, 6, 1> base_velocity_from_momentum(const Matrix& Ag, const Eigen::Ref<const Vector>& v_j) {
-  const Eigen::Matrix<double, 6, 6> A_b = Ag.leftCols<6>();
-  return -A_b.partialPivLu().solve(Ag.rightCols(Ag.cols() - 6) * v_j);
-}
-
 }  // namespace orbit

@@ -75,11 +75,6 @@ class KinematicState:
         return (w @ self.J_world) * self.joint_support[joint_ids]
 
 
-def base_velocity_from_momentum(Ag: np.ndarray, v_joints: np.ndarray) -> np.ndarray:
-    """The base velocity (LOCAL, 6) that makes `Ag [v_b; v_j] = 0`: `v_b = -A_b^-1 A_j v_j`."""
-    return -np.linalg.solve(Ag[:, :6], Ag[:, 6:] @ v_joints)
-
-
 _CROSS_A = np.array([1, 2, 0, 2, 0, 1])
 _CROSS_B = np.array([2, 0, 1, 1, 2, 0])
 

@@ -16,6 +16,9 @@ Rotations larger than 180 deg about one axis (a 360 deg yaw is the identity as a
 Which: `mode = "reorient"` plans strokes whenever the error exceeds `finish_angle`; `base_orientation` runs the
 one-shot task and turns to strokes by itself when the target is farther than `reach_angle` or when the one-shot
 task stalls (no progress for `stall_s` with the error above `stall_angle`).
+
+The planner wraps the one-shot controller, either core (`ControlCore`, protocol.py): it drives the core's
+orientation target, its stroke reference and whether the stroke is level 1, and steps it.
 """
 
 from __future__ import annotations
@@ -25,9 +28,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from app.control.controller import HierarchicalController
-from app.control.kinematics import base_velocity_from_momentum
+from app.control.protocol import ControlCore, DelegatingController
 from app.gaits.loop import Gait
+from app.model.momentum import base_velocity_from_momentum
 
 
 @dataclass(frozen=True)
@@ -74,15 +77,17 @@ def orientation_waypoints(R0: np.ndarray, rpy: np.ndarray, max_step: float = np.
     return [R0 @ pin.exp3(axis * angle * k / m) for k in range(1, m)]
 
 
-class ReorientingController(HierarchicalController):
-    def __init__(self, robot, capsules, settings, mode="base_orientation", gaits: list[Gait] | None = None,
-                 reorient: ReorientSettings | None = None):
-        super().__init__(robot, capsules, settings, mode)
+class ReorientingController(DelegatingController):
+    """The stroke planner over `core` (the Python reference or the compiled core): every command goes to the core,
+    the step plans first."""
+
+    def __init__(self, core: ControlCore, gaits: list[Gait] | None = None, reorient: ReorientSettings | None = None):
+        super().__init__(core)
         self.gaits = gaits or []
         self.rs = reorient or ReorientSettings()
         self._waypoints: list[np.ndarray] = []
         self._goal = np.array(self.orientation.R_des, dtype=float)
-        self._plan_data = robot.model.createData()
+        self._plan_data = self.robot.model.createData()
         self._reset_plan()
 
     def _reset_plan(self) -> None:
@@ -99,14 +104,20 @@ class ReorientingController(HierarchicalController):
 
     def reset(self, q, features=None) -> None:
         super().reset(q, features)
+        self._seeded()
         self._reset_plan()
 
     def set_mode(self, mode, q, features=None) -> None:
         super().set_mode(mode, q, features)
+        self._seeded()
         self._reset_plan()
 
     def seed_targets(self, q, features=None) -> None:
         super().seed_targets(q, features)
+        self._seeded()
+
+    def _seeded(self) -> None:
+        """The core's targets were seeded where the robot is: so is the goal."""
         self._goal = self.orientation.R_des.copy()
         self._waypoints = []
 

@@ -16,6 +16,19 @@ from app.config.fields import Table, read_toml
 from app.gaits.loop import AXES, Gait
 
 
+def gait_joints(robot, label: str | None = None) -> tuple[str, ...]:
+    """The joints the robot's `[gaits]` table lets a gait move, each a joint of the model; `label` names the robot
+    in the errors as the user named it (default its config name)."""
+    label = robot.config.name if label is None else label
+    joints = robot.config.gait_joints
+    if not joints:
+        raise ConfigError("gaits.joints", f"{label}'s robot.toml names no joints for its gaits")
+    for j in joints:
+        if j not in robot.joint_names:
+            raise ConfigError("gaits.joints", f"no joint named {j!r} in {label}")
+    return joints
+
+
 def library_path(robot) -> Path:
     return robot.config.directory / "gaits.toml"
 

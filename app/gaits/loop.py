@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from app.control.kinematics import base_velocity_from_momentum
+from app.model.momentum import base_velocity_from_momentum
 
 AXES = ("roll", "pitch", "yaw")
 

@@ -33,7 +33,5 @@ def project_points(
     p_c = (points_world - oMc.translation) @ oMc.rotation  # R^T (p - t), row-wise
     Z = p_c[:, 2]
     in_front = min_depth < Z
-    Z_safe = np.where(in_front, Z, 1.0)
-    s = p_c[:, :2] / Z_safe[:, None]
-    visible = in_front & camera.in_image(s, margin_px)
-    return FeatureMeasurement(s=s, Z=Z, visible=visible)
+    s = p_c[:, :2] / np.where(in_front, Z, 1.0)[:, None]
+    return FeatureMeasurement(s=s, Z=Z, visible=in_front & camera.in_image(s, margin_px))

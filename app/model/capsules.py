@@ -179,3 +179,16 @@ def non_adjacent_pairs(robot) -> tuple[tuple[str, str], ...]:
     body = {c.name: model.frames[model.getFrameId(c.frame)].parentJoint for c in cfg.capsules}
     return tuple((a, b) for a, b in itertools.combinations(cfg.capsule_names(), 2)
                  if frozenset((a, b)) not in adjacent and body[a] != body[b])
+
+
+def capsule_arrays(capsules: CapsuleSet) -> dict[str, np.ndarray]:
+    """The capsules as every compiled module takes them (app/model/capsules.hpp's `CapsuleSet`), read off the geometry
+    model coal measures here: per capsule its parent joint and frame, the placement `jMc` of coal's capsule frame (z
+    along the segment, centred) in the joint frame, radius and full length (coal's lz); and the listed pairs."""
+    objects = list(capsules.geometry_model.geometryObjects)
+    return {"joint": np.array([o.parentJoint for o in objects], dtype=np.int64),
+            "frame": np.array([o.parentFrame for o in objects], dtype=np.int64),
+            "jMc": np.array([o.placement.homogeneous for o in objects], dtype=float).reshape(-1, 4, 4),
+            "radius": np.array([o.geometry.radius for o in objects], dtype=float),
+            "length": np.array([2.0 * o.geometry.halfLength for o in objects], dtype=float),
+            "pairs": np.ascontiguousarray(capsules.pairs, dtype=np.int64).reshape(-1, 2)}

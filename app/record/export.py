@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.figures import save_figure
+from app.record.figures import save_figure
 from app.record.mcap_file import Recording
 
 SERIES = ("t", "orientation_error_deg", "feature_error", "momentum_norm", "momentum_residual", "min_distance_mm",

@@ -162,10 +162,17 @@ class SessionWriter:
         self._last_flush_t = self._last_step_t
 
     def close(self) -> None:
+        """Writes the summary and index and closes the file; the file is closed even when that fails (a full disk:
+        then the error is raised, and what was flushed stays readable and `orbit-teleop recover` can index it)."""
         if self._file.closed:
             return
-        self._writer.finish()
-        self._file.close()
+        try:
+            self._writer.finish()
+        finally:
+            try:
+                self._file.close()
+            except OSError:
+                pass  # the buffered tail could not be written either: finish() already raised why
 
 
 @dataclass
@@ -241,13 +248,6 @@ def _whole_steps(parts: list[dict]) -> list[StepRecord]:
     return [StepRecord.from_json(d) for d in parts if _ALL_STEP_KEYS <= d.keys()]
 
 
-def recover(path: str | Path, out: str | Path) -> Recording:
-    """Rewrites what is readable in `path` as a complete file `out` (with summary and index)."""
-    rec = read_recording(path)
-    rewrite(rec, out)
-    return rec
-
-
 def rewrite(rec: Recording, out: str | Path) -> None:
     """`rec` as a complete file `out`. Its metadata says if it was recovered and why, so that `verify` compares
     the prefix the file holds."""
@@ -276,3 +276,15 @@ def check_indexed(path: str | Path) -> int:
     return summary.statistics.message_count
 
 
+def open_recording(path: str | Path, doing: str, warn=None) -> Recording:
+    """A recording for a command: a file that is not one is a ConfigError naming it, an incomplete one a warning
+    (`warn(message)`) that says what is done with what is readable."""
+    from app.config.errors import ConfigError
+
+    try:
+        rec = read_recording(path)
+    except RecordingError as e:
+        raise ConfigError("FILE", str(e)) from None
+    if not rec.complete and warn is not None:
+        warn(f"{path}: {rec.problem}; {doing} what is readable")
+    return rec

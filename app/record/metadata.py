@@ -10,8 +10,9 @@ import time
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
+from app.config.paths import ROOT
+
 PACKAGES = ("pin", "placo", "coal", "daqp", "numpy", "viser", "mcap", "orbit-teleop")
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def git_revision() -> str:

@@ -120,18 +120,3 @@ def command_fields(command) -> dict:
             value = float(value)
         out[f.name] = value
     return out
-
-
-def command_from_record(rec: dict):
-    """The command a `CommandRecord` describes, for a replay."""
-    from app.server import commands as cmd
-
-    cls = getattr(cmd, rec["name"], None)
-    if cls is None or not dataclasses.is_dataclass(cls):
-        raise ValueError(f"unknown command {rec['name']!r}")
-    fields = dict(rec["fields"])
-    if rec["name"] == "SetFeatureTarget":
-        fields["s_d"] = np.asarray(fields["s_d"], dtype=float)
-    if rec["name"] == "SetOrientationTarget":
-        fields["rpy"] = tuple(fields["rpy"])
-    return cls(**fields)

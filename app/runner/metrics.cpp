@@ -1,8 +1,11 @@
+// RunBookkeeping: see metrics.hpp (and metrics.py, the reference).
 #include "app/runner/metrics.hpp"
+
+#include "app/model/attitude.hpp"
 
 #include <algorithm>
 #include <cmath>
-#include <stdexcept>
+#include <utility>
 
 #include <Eigen/Geometry>
 #include <pinocchio/algorithm/center-of-mass.hpp>
@@ -11,27 +14,14 @@
 
 namespace orbit::runner {
 
-namespace {
-Eigen::Matrix3d base_rotation(const Eigen::Ref<const Vector>& q) {
-  return Eigen::Quaterniond(q[6], q[3], q[4], q[5]).toRotationMatrix();
-}
-}  // namespace
+using model::base_rotation;
 
-RunBookkeeping::RunBookkeeping(const pinocchio::Model& model, CapsulePairs capsules)
+RunBookkeeping::RunBookkeeping(const pinocchio::Model& model, model::CapsuleSet capsules)
     : model_(model), data_(model_), capsules_(std::move(capsules)), request_(false, true) {
-  const std::size_t n = capsules_.shape.size();
-  if (capsules_.joint.size() != n || capsules_.jMc.size() != n)
-    throw std::invalid_argument("RunBookkeeping: one joint and one placement per capsule");
-  for (auto j : capsules_.joint)
-    if (j >= static_cast<pinocchio::JointIndex>(model_.njoints))
-      throw std::invalid_argument("RunBookkeeping: capsule joint index beyond the model's joints");
-  capsules_.distance.clear();
-  for (auto [i, j] : capsules_.pairs) {
-    if (i < 0 || j < 0 || static_cast<std::size_t>(i) >= n || static_cast<std::size_t>(j) >= n)
-      throw std::invalid_argument("RunBookkeeping: pair index beyond the capsules");
-    capsules_.distance.emplace_back(capsules_.shape[i].get(), capsules_.shape[j].get());
-  }
-  oMc_.resize(n);
+  capsules_.check(model_);
+  for (std::size_t k = 0; k < capsules_.size(); ++k) shapes_.push_back(capsules_.shape(k));
+  for (auto [i, j] : capsules_.pairs) distance_.emplace_back(shapes_[i].get(), shapes_[j].get());
+  oMc_.resize(capsules_.size());
 }
 
 double RunBookkeeping::min_distance_placed() {
@@ -43,7 +33,7 @@ double RunBookkeeping::min_distance_placed() {
   for (std::size_t p = 0; p < capsules_.pairs.size(); ++p) {
     const auto [i, j] = capsules_.pairs[p];
     result_.clear();
-    d_min = std::min(d_min, capsules_.distance[p](oMc_[i], oMc_[j], request_, result_));
+    d_min = std::min(d_min, distance_[p](oMc_[i], oMc_[j], request_, result_));
   }
   return d_min;
 }
@@ -66,8 +56,6 @@ void RunBookkeeping::step(const Eigen::Ref<const Vector>& q, const Eigen::Ref<co
   min_all_pairs_ = std::min(min_all_pairs_, min_distance_placed());
 }
 
-double RunBookkeeping::orientation_error(const Eigen::Ref<const Vector>& q, const Eigen::Matrix3d& R_target) {
-  return pinocchio::log3(Eigen::Matrix3d(base_rotation(q).transpose() * R_target)).norm();
-}
+
 
 }  // namespace orbit::runner

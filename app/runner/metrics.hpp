@@ -1,8 +1,12 @@
-// The runner's per-step bookkeeping (the compiled twin of app/runner/metrics.py's RunBookkeeping).
+// RunBookkeeping (mirrors metrics.py's RunBookkeeping): the runner's per-step figures, bound as
+// app.runner._metrics_core (_metrics_core.cpp).
 #pragma once
 
+#include <cmath>
 #include <memory>
 #include <vector>
+
+#include <pinocchio/fwd.hpp>  // first: it sets Boost.MPL's limits for Pinocchio's joint variants
 
 #include <Eigen/Core>
 #include <coal/distance.h>
@@ -10,25 +14,18 @@
 #include <pinocchio/multibody/data.hpp>
 #include <pinocchio/multibody/model.hpp>
 
+#include "app/model/capsules.hpp"
+
 namespace orbit::runner {
 
 using Vector = Eigen::VectorXd;
 
-/// Capsules fixed to joints (coal capsules about their local z, placed by `jMc` in the joint frame) and the
-/// pairs whose smallest signed surface distance is asked for.
-struct CapsulePairs {
-  std::vector<pinocchio::JointIndex> joint;
-  std::vector<pinocchio::SE3> jMc;
-  std::vector<std::shared_ptr<coal::Capsule>> shape;
-  std::vector<std::pair<int, int>> pairs;
-  std::vector<coal::ComputeDistance> distance;  // one per pair: the shape-pair dispatch done once
-};
-
 /// Over a run: the net turn `sum log3(R_k^T R_k+1)`, the CoM drift `max |c(q_k) - c(q_0)|` and the smallest
-/// distance over the pairs, every one read at the configurations a run passes through.
+/// signed surface distance over the capsules' listed pairs, every one read at the configurations a run passes
+/// through.
 class RunBookkeeping {
  public:
-  RunBookkeeping(const pinocchio::Model& model, CapsulePairs capsules);
+  RunBookkeeping(const pinocchio::Model& model, model::CapsuleSet capsules);
 
   /// Starts a run at `q0`: no turn, no drift, the pairs' distance at `q0`.
   void reset(const Eigen::Ref<const Vector>& q0);
@@ -38,9 +35,6 @@ class RunBookkeeping {
 
   /// The smallest signed distance over the pairs at `q` (forward kinematics first).
   double min_distance(const Eigen::Ref<const Vector>& q);
-
-  /// `|log3(R(q)^T R_target)|`: the base's angle to the target (rad).
-  static double orientation_error(const Eigen::Ref<const Vector>& q, const Eigen::Matrix3d& R_target);
 
   const Eigen::Vector3d& turn() const { return turn_; }
   double com_drift() const { return com_drift_; }
@@ -54,7 +48,9 @@ class RunBookkeeping {
 
   pinocchio::Model model_;
   pinocchio::Data data_;
-  CapsulePairs capsules_;
+  model::CapsuleSet capsules_;
+  std::vector<std::shared_ptr<coal::Capsule>> shapes_;
+  std::vector<coal::ComputeDistance> distance_;  // one per pair: the shape-pair dispatch done once
   std::vector<coal::Transform3s> oMc_;
   coal::DistanceRequest request_;
   coal::DistanceResult result_;

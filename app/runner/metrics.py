@@ -2,8 +2,8 @@
 
 `RunBookkeeping` is what the runner reads at every configuration a run passes through (net turn, CoM drift, the
 smallest distance over every non-adjacent capsule pair, the orientation error): the readable reference, in
-Python; `CompiledRunBookkeeping` does the same in one C++ call per step (app/runner/metrics.cpp, coal capsules),
-equal to 1e-9 m (tests/test_sim_core.py).
+Python; `CompiledRunBookkeeping` does the same in one C++ call per step (app/runner/metrics.cpp, coal capsules, module
+`app.runner._metrics_core`), equal to 1e-9 m (tests/test_sim_core.py).
 """
 
 from __future__ import annotations
@@ -11,7 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from app.model.capsules import CapsuleSet
+from app.model.attitude import base_rotation
+from app.model.capsules import CapsuleSet, capsule_arrays
+from app.model.compiled import compiled_module
 from app.model.robot_model import RobotModel
 
 LIMIT_TOL = 1e-6
@@ -74,10 +76,6 @@ def limit_excess(robot: RobotModel, q: np.ndarray, v: np.ndarray, dt: float) -> 
     }
 
 
-def base_rotation(q: np.ndarray) -> np.ndarray:
-    return pin.Quaternion(q[3:7]).matrix()
-
-
 class RunBookkeeping:
     """Over a run from `q_0`: the net turn `sum_k log3(R_k^T R_k+1)`, the CoM drift `max_k |c(q_k) - c(q_0)|`,
     and `min_k min_pairs d(q_k)` over the capsule pairs of `pairs` (exact segment distances, minus the radii)."""
@@ -108,33 +106,18 @@ class RunBookkeeping:
         self.com_drift = max(self.com_drift, float(np.linalg.norm(c - self.com0)))
         self.min_all_pairs = min(self.min_all_pairs, self._min_distance_placed())
 
-    def orientation_error(self, q: np.ndarray, R_target: np.ndarray) -> float:
-        """`|log3(R(q)^T R_target)|` (rad)."""
-        return float(np.linalg.norm(pin.log3(base_rotation(q).T @ R_target)))
 
-
-def capsule_arrays(pairs: CapsuleSet, model: pin.Model) -> dict[str, np.ndarray]:
-    """The capsules as the compiled core takes them: parent joint, placement `jMc` of coal's capsule frame (z
-    along the segment, centred) in the joint frame, radius, full length, and the pairs."""
-    jMc = [model.frames[f].placement * CapsuleSet.axis_placement(c) for f, c in zip(pairs.frame_ids, pairs.specs,
-                                                                                     strict=True)]
-    return {"joint": np.asarray(pairs.joint_ids, dtype=np.int64),
-            "jMc": np.array([M.homogeneous for M in jMc]).reshape(-1, 4, 4),
-            "radius": np.asarray(pairs.radius, dtype=float),
-            "length": np.array([float(np.linalg.norm(c.p2 - c.p1)) for c in pairs.specs]),
-            "pairs": np.ascontiguousarray(pairs.pairs, dtype=np.int64)}
+def metrics_core():
+    return compiled_module("app.runner._metrics_core", "the compiled bookkeeping")
 
 
 class CompiledRunBookkeeping:
     """`RunBookkeeping` in C++: the same figures, one call per step."""
 
     def __init__(self, robot: RobotModel, pairs: CapsuleSet):
-        from app.sim.kinematic import sim_core
-
-        self._core = sim_core().RunBookkeeping(robot.model.saveToString(), **capsule_arrays(pairs, robot.model))
+        self._core = metrics_core().RunBookkeeping(robot.model.saveToString(), capsule_arrays(pairs))
         self.step = self._core.step
         self.min_distance = self._core.min_distance
-        self.orientation_error = self._core.orientation_error
         self.reset = self._core.reset
         self.reset(robot.q_d)
 

@@ -1,4 +1,5 @@
-"""Run a scenario headless: controller, kinematic simulation, target changes, and the figures of the run."""
+"""Run a scenario headless: its rig stepped to the end, the target changes at their steps, and the figures of the
+run."""
 
 from __future__ import annotations
 
@@ -6,23 +7,17 @@ import json
 import os
 import shutil
 import tempfile
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
-from app.config.controller import is_orientation
-from app.config.errors import ConfigError
-from app.config.robot import CameraConfig
-from app.config.scenario import Scenario, Target
-from app.control.factory import make_controller
-from app.model.camera import FeatureMeasurement
+from app.config.scenario import Scenario
 from app.model.capsules import CapsuleSet, non_adjacent_pairs
 from app.model.robot_model import RobotModel
 from app.record.records import StepRecord
+from app.rig import Rig, check_features_in_image, scenario_goals
 from app.runner.metrics import (
     limit_excess,
     limit_violations,
@@ -30,8 +25,6 @@ from app.runner.metrics import (
     max_reversals_in_window,
     velocity_reversals_per_s,
 )
-from app.sim.factory import make_feature_source, make_simulation
-from app.sim.world import BoardWorld, desired_features_from_rotation
 
 
 @dataclass
@@ -45,7 +38,7 @@ class RunResult:
 
 
 class ScenarioRunner:
-    """Sets up robot, world and controller for a scenario; `run()` steps it to the end.
+    """A scenario's rig (`app.rig`) stepped to the end, with the figures of the run.
 
     The whole setup (robot, board, targets) is validated in the constructor, so a bad scenario fails before
     anything runs or is written.
@@ -53,68 +46,43 @@ class ScenarioRunner:
 
     def __init__(self, scenario: Scenario, robot: RobotModel | None = None):
         self.scenario = scenario
-        self.robot = robot or RobotModel.load(scenario.robot)
-        cfg = self.robot.config
-        self.capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
-        self.all_pairs = CapsuleSet(self.robot.model, cfg.capsules, non_adjacent_pairs(self.robot))
+        self.rig = Rig(scenario, robot)
+        self.robot = robot = self.rig.robot
+        cfg = robot.config
+        self.all_pairs = CapsuleSet(robot.model, cfg.capsules, non_adjacent_pairs(robot))
         self.core = scenario.core  # the simulation step and the bookkeeping follow the controller's core
-        self.book = make_bookkeeping(self.robot, self.all_pairs, self.core)
-        self.sim = make_simulation(scenario.sim, self.robot, scenario.physics_dt, self.core)
-        self.controller = make_controller(
-            scenario.controller, self.robot, self.capsules, scenario.settings, scenario.mode
-        )
-        self.q0 = self.robot.q_d.copy()
-        self.world = BoardWorld(self.robot, scenario.board.distance_m, scenario.board.size_m, self.q0)
-        self.oMc0, self.R0, self.board = self.world.oMc0, self.world.R0, self.world.corners
-        self.camera = make_feature_source(scenario.features, self.robot, self.world, scenario)
+        self.book = make_bookkeeping(robot, self.all_pairs, self.core)
+        self.world = self.rig.world
+        self.q0 = robot.q_d.copy()
+        self.R0, self.board = self.world.R0, self.world.corners
         if scenario.mode == "visual_servoing":
-            key = "board"
-            check_features_in_image(self.features(self.q0).s, self.robot.camera, scenario.image_margin_px, key,
+            check_features_in_image(self.world.features(self.q0).s, robot.camera, scenario.image_margin_px, "board",
                                     scenario.source)
-        self.targets = [(0, self._resolve(scenario.target, "target"))]
-        for i, change in enumerate(scenario.changes):
-            step = round(change.at_s / scenario.dt)
-            self.targets.append((step, self._resolve(change.target, f"changes[{i}]")))
-        self.waypoints = {}  # turns beyond 180 deg about one axis: intermediate targets, by target
-        if is_orientation(scenario.mode):
-            from app.control.reorient import orientation_waypoints
+        self.goals = scenario_goals(scenario, self.world)
 
-            for (_, R), t in zip(self.targets, [scenario.target, *(c.target for c in scenario.changes)], strict=True):
-                self.waypoints[id(R)] = orientation_waypoints(self.world.R0, t.base_rpy)
+    @property
+    def controller(self):
+        return self.rig.controller
 
-    def _resolve(self, target: Target, key: str):
-        return resolve_target(self.scenario, self.world, target, key)
+    @property
+    def sim(self):
+        return self.rig.sim
 
-    def features(self, q: np.ndarray) -> FeatureMeasurement:
-        """The board's corners projected at `q` (the ground truth; the controller may see rendered ones)."""
-        return self.world.features(q)
-
-    def apply_target(self, target) -> None:
-        """Hand the controller a target of `self.targets` (with its waypoints, for a turn beyond 180 deg)."""
-        self.target = target
-        if is_orientation(self.scenario.mode):
-            waypoints = self.waypoints.get(id(target), [])
-            if waypoints:
-                self.controller.set_orientation_target(target, waypoints)
-            else:
-                self.controller.set_orientation_target(target)
-        else:
-            self.controller.set_feature_target(target)
+    @property
+    def camera(self):
+        return self.rig.camera
 
     def run(self, progress: Callable[[int, int], None] | None = None,
             observer: Callable[[StepRecord], None] | None = None) -> RunResult:
         """Steps the scenario to its end; `observer` (a recorder) gets every step's record."""
-        sc, robot, sim = self.scenario, self.robot, self.sim
+        sc, robot, rig = self.scenario, self.robot, self.rig
         dt, steps = sc.dt, sc.steps
         vs = sc.mode == "visual_servoing"
-        q = self.q0.copy()
-        sim.reset(q)
         dynamic = sc.sim == "dynamic"
-        camera = self.camera
-        camera.reset()
-        features = camera.measure(q, 0.0) if vs else None
-        self.controller.reset(q, features)
-        changes = dict(self.targets)
+        rig.reset()
+        sim, camera = rig.sim, rig.camera
+        q = rig.q
+        changes = dict(self.goals)
 
         T = steps + 1
         qs, vs_real = np.zeros((T, robot.nq)), np.zeros((T, robot.nv))
@@ -137,23 +105,22 @@ class ScenarioRunner:
         gap = np.zeros(T)
         lost_steps = 0
         lost_messages: set[str] = set()
-        self.target = self.R0 if not vs else features.s
-        err[0] = self._error(q, features)
+        err[0] = self._error()
         if vs:
-            s_hist[0] = features.s
+            s_hist[0] = rig.features.s
         for k in range(steps):
             if k in changes:
-                self.apply_target(changes[k])
-                err[k] = self._error(q, features)  # the error the controller acts on at this step
-            t0 = time.perf_counter()
-            res = self.controller.step(q, features) if vs else self.controller.step(q)
-            step_time[k] = time.perf_counter() - t0
+                goal = changes[k]
+                rig.set_goal(goal.value, goal.waypoints)
+                err[k] = self._error()  # the error the controller acts on at this step
+            res = rig.step()
+            step_time[k] = rig.controller_seconds
             for part, seconds in res.timing.items():
                 if part not in parts:
                     parts[part] = np.zeros(steps)
                 parts[part][k] = seconds
-            q_next, v_real = sim.step(q, res.v, dt)
-            h_steps[k] = h = sim.integrated_momentum(q, q_next, dt)
+            q_next = rig.q
+            h_steps[k] = h = rig.h
             if dynamic:
                 drift = np.maximum(drift, [np.linalg.norm(h[:3] - h0[:3]), np.linalg.norm(h[3:] - h0[3:])])
                 gap[k + 1] = sim.prediction_gap()
@@ -166,16 +133,15 @@ class ScenarioRunner:
                 relaxations[name] = relaxations.get(name, 0) + 1
             book.step(q, q_next)  # net turn, CoM drift, every non-adjacent pair's distance at q_next
             q = q_next
-            qs[k + 1], vs_real[k + 1] = q, v_real
+            qs[k + 1], vs_real[k + 1] = q, rig.v
             if vs:
                 if not res.features_visible:
                     lost_steps += 1
-                    lost_messages.add(camera.message)
-                features = camera.measure(q, (k + 1) * dt)
-                s_hist[k + 1] = features.s
-            err[k + 1] = self._error(q, features)
+                    lost_messages.add(camera.message)  # what the camera said of the features this step used
+                s_hist[k + 1] = rig.features.s
+            err[k + 1] = self._error()
             if observer is not None:
-                observer(self._record(k + 1, q, v_real, res, np.linalg.norm(h), features, err[k + 1]))
+                observer(rig.step_record())
             if progress is not None:
                 progress(k + 1, steps)
 
@@ -186,6 +152,7 @@ class ScenarioRunner:
             "robot": robot.config.name,
             "mode": sc.mode,
             "controller": sc.controller,
+            "planner": sc.planner,
             "core": self.core,
             "sim": sc.sim,
             "features": sc.features if vs else None,
@@ -194,11 +161,12 @@ class ScenarioRunner:
             "dt": dt,
             "steps": steps,
         }
+        target = self.goals[-1][1].value
         if vs:
             summary["initial_feature_error"] = float(err[0])
             summary["final_feature_error"] = float(err[-1])
             if sc.features == "rendered":
-                summary["final_feature_error_projected"] = float(np.linalg.norm(self.features(q).s - self.target))
+                summary["final_feature_error_projected"] = float(np.linalg.norm(self.world.features(q).s - target))
                 summary["camera_frames"] = camera.frames
                 summary["features_lost_steps"] = lost_steps
                 summary["features_lost"] = sorted(m for m in lost_messages if m)
@@ -230,10 +198,13 @@ class ScenarioRunner:
                 "step_time_ms_p99": float(np.percentile(step_time, 99) * 1e3),
             }
         )
-        plan = getattr(self.controller, "plan", None)
+        plan = getattr(rig.controller, "plan", None)
         if plan is not None and not vs:
             summary["strokes"] = list(plan.strokes)
             summary["stroke_cycles"] = plan.cycles_done
+        planner_summary = getattr(rig.controller, "planner_summary", None)
+        if planner_summary is not None:
+            summary.update(planner_summary())
         if dynamic:
             summary["dynamic_linear_momentum_drift"] = float(drift[0])
             summary["dynamic_angular_momentum_drift"] = float(drift[1])
@@ -245,32 +216,15 @@ class ScenarioRunner:
                   "momentum_residual": residual, **{f"step_time_{p}_s": a for p, a in parts.items()}}
         if vs:
             arrays["s"] = s_hist
-            arrays["s_d"] = np.asarray(self.targets[-1][1])
+            arrays["s_d"] = np.asarray(target)
             arrays["board"] = self.board
         else:
-            arrays["R_target"] = np.asarray(self.targets[-1][1])
+            arrays["R_target"] = np.asarray(target)
         return RunResult(summary, t, qs, vs_real, list(robot.joint_names), arrays)
 
-    def _record(self, k: int, q, v, res, h_norm: float, features, err: float) -> StepRecord:
-        vs = self.scenario.mode == "visual_servoing"
-        return StepRecord(
-            step=k, t=k * self.scenario.dt, q=q.tolist(), v=v.tolist(), mode=self.scenario.mode, run_state="running",
-            qp_status=res.status, orientation_error=float("inf") if vs else err, feature_error=err if vs else 0.0,
-            momentum_norm=float(h_norm), momentum_residual=res.momentum_residual, min_distance=res.min_distance,
-            step_ms=1e3 * sum(res.timing.values()), relaxed=list(res.relaxed),
-            active_pairs=self.controller.active_pairs(),
-            goal_rpy=None if vs else pin.rpy.matrixToRpy(self.target).tolist(),
-            s=features.s.tolist() if vs else None, s_goal=np.asarray(self.target).tolist() if vs else None,
-            sim=self.scenario.sim, camera_message=self.camera.message,
-            prediction_gap=self.sim.prediction_gap() if self.scenario.sim == "dynamic" else 0.0,
-            q_pred=self.sim.q_pred.tolist() if self.scenario.sim == "dynamic" else None,
-        )
-
-    def _error(self, q: np.ndarray, features: FeatureMeasurement | None) -> float:
-        """Error to the target in force: orientation angle (rad) or feature error norm."""
-        if is_orientation(self.scenario.mode):
-            return self.book.orientation_error(q, self.target)
-        return float(np.linalg.norm(features.s - self.target))
+    def _error(self) -> float:
+        """Error to the goal in force: orientation angle (rad) or feature error norm (the rig's, as recorded)."""
+        return self.rig.error()
 
 
 def write_outputs(result: RunResult, out_dir: Path) -> None:
@@ -295,33 +249,3 @@ def write_outputs(result: RunResult, out_dir: Path) -> None:
             os.replace(staging / name, out_dir / name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-
-
-def check_features_in_image(s: np.ndarray, camera: CameraConfig, margin_px: float, key: str, source=None) -> None:
-    if 2.0 * margin_px >= min(camera.width_px, camera.height_px):
-        raise ConfigError("image_margin_px", f"{margin_px:g} px leaves no image inside a {camera.width_px} x "
-                                             f"{camera.height_px} camera", source)
-    inside = camera.in_image(s, margin_px)
-    if not np.all(inside):
-        uv = camera.to_pixels(s)[int(np.argmin(inside))]
-        raise ConfigError(
-            key,
-            f"feature at ({uv[0]:.1f}, {uv[1]:.1f}) px is outside the {camera.width_px} x {camera.height_px} image "
-            f"with a {margin_px:g} px margin",
-            source,
-        )
-
-
-def resolve_target(scenario: Scenario, world: BoardWorld, target: Target, key: str):
-    """Orientation targets -> world rotation; VS targets -> desired features (validated inside the image)."""
-    camera = world.robot.camera
-    if is_orientation(scenario.mode):
-        return world.R0 @ pin.rpy.rpyToMatrix(*target.base_rpy)
-    if target.desired_camera_rpy is not None:
-        s_d = desired_features_from_rotation(world.oMc0, world.corners, target.desired_camera_rpy, camera)
-        key = f"{key}.desired_camera_rpy_deg"
-    else:
-        s_d = target.desired_image_points
-        key = f"{key}.desired_image_points"
-    check_features_in_image(s_d, camera, scenario.image_margin_px, key, scenario.source)
-    return s_d

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.config.errors import Refusal
+
 
 @dataclass(frozen=True)
 class Start:
@@ -21,7 +23,8 @@ class Pause:
 
 @dataclass(frozen=True)
 class Stop:
-    """Decelerate to rest within the limits, then wait paused with the targets seeded from the rest state."""
+    """Decelerate to rest within the limits, then wait paused (shown as stopped) with the targets seeded from the
+    rest state."""
 
 
 @dataclass(frozen=True)
@@ -103,7 +106,35 @@ class ReleaseControl:
 
 @dataclass(frozen=True)
 class ClientGone:
-    """The sender disconnected: if it held control, the robot stops (decelerates to rest) and waits."""
+    """The sender disconnected: if it held control, the robot stops (decelerates to rest) and waits; a browser
+    that asked for control gets it."""
+
+
+@dataclass(frozen=True)
+class RequestControl:
+    """A watcher asks for control: granted at once if nobody holds it, otherwise the operator is asked (it passes
+    by itself when the operator leaves, or is idle for `control_idle_s`: the app then sends `GrantControl`)."""
+
+
+@dataclass(frozen=True)
+class GrantControl:
+    """The operator (or the local process) hands control to `to` (default: the browser that asked); the robot
+    comes to rest first, as when control is released."""
+
+    to: str = ""
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class DenyControl:
+    """The operator keeps control: the pending request is dropped."""
+
+
+@dataclass(frozen=True)
+class SetControlIdle:
+    """How long (s) the operator may be idle before a pending request takes control."""
+
+    seconds: float
 
 
 @dataclass(frozen=True)
@@ -117,6 +148,12 @@ class StartRecording:
 @dataclass(frozen=True)
 class StopRecording:
     pass
+
+
+COMMANDS = {c.__name__: c for c in (Start, Pause, Stop, Reset, Step, SetMode, SetController, SetSimulation,
+                                     SetFeatureSource, SetOrientationTarget, SetFeatureTarget, SetGains, SetSpeed,
+                                     LoadScenario, TakeControl, ReleaseControl, ClientGone, RequestControl,
+                                     GrantControl, DenyControl, SetControlIdle, StartRecording, StopRecording)}
 
 
 @dataclass(frozen=True)
@@ -137,15 +174,26 @@ class Reply:
 
 
 def as_finite(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndarray:
-    """Raises a ConfigError naming `name` unless `value` is a finite array (of `shape`)."""
-    from app.config.errors import ConfigError
-
+    """Raises a Refusal naming `name` unless `value` is a finite array (of `shape`)."""
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ConfigError(name, f"expected numbers, got {value!r}") from None
+        raise Refusal(name, f"expected numbers, got {value!r}") from None
     if shape is not None and arr.shape != shape:
-        raise ConfigError(name, f"expected shape {shape}, got {arr.shape}")
+        raise Refusal(name, f"expected shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ConfigError(name, f"must be finite numbers, got {arr.tolist()}")
+        raise Refusal(name, f"must be finite numbers, got {arr.tolist()}")
     return arr
+
+
+def command_from_record(rec: dict):
+    """The command a `CommandRecord` describes, for a replay."""
+    cls = COMMANDS.get(rec["name"])
+    if cls is None:
+        raise ValueError(f"unknown command {rec['name']!r}")
+    fields = dict(rec["fields"])
+    if rec["name"] == "SetFeatureTarget":
+        fields["s_d"] = np.asarray(fields["s_d"], dtype=float)
+    if rec["name"] == "SetOrientationTarget":
+        fields["rpy"] = tuple(fields["rpy"])
+    return cls(**fields)

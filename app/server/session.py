@@ -1,18 +1,20 @@
-"""A teleoperation session: one robot in its world, a controller and the simulation, stepped on demand.
+"""A teleoperation session: the rig of a scenario (`app.rig`), driven by an operator's commands between steps.
 
-The session owns every piece of state the server carries between control steps (the configuration, the run
-state, the operator's goals and the rate-limited targets the controller is given, the simulation in use,
-kinematic or dynamic, and the camera the features come from, projected or rendered). It has no clock, no thread
-and no UI: the loop (`app.server.loop`) steps it at a fixed rate and applies commands between steps, and tests
-drive it directly.
+The rig owns the robot's state and the step; the session owns what an operator adds: the run state, who holds
+control, the scenario's timeline of goal changes, the stall watch, and what is shown (the snapshot). It has no
+clock, no thread and no UI: the loop (`app.server.loop`) steps it at a fixed rate and applies commands between
+steps, and tests drive it directly.
 
 Run states: `paused` (simulation time frozen; `Step` advances it), `running`, and `stopping` (coming to rest
-under the same constraints, then `paused` with the targets seeded from where the robot stopped).
+under the same constraints, then `paused` with the targets seeded from where the robot stopped). A pause that a
+Stop ended in is `stopped` for the operator (`Snapshot.stopped`, until the next Start, Step or Reset): a Stop
+looks different from a Pause, and says how long the braking took.
 
-The operator's goal (an orientation, or image points) is not handed to the controller as it is: the target the
-controller tracks moves toward the goal at a bounded rate (`max_orientation_rate`, `max_feature_rate`), so a jump
-of a gizmo or a dragged marker becomes a ramp the joints can follow within their limits. In visual servoing the
-ramp's rate is the desired feature velocity `s_dot_d` of `s_dot* = s_dot_d + lambda (s_d - s)`.
+Who drives (one browser at a time, watchers that ask for control) is `app.server.control`.
+
+An operator's goal (an orientation, or image points) is shaped: the target the controller tracks moves toward
+it at a bounded rate (`TargetLimits`, see `app.rig`). A scenario's own goals are applied as the headless runner
+applies them, so a session of a scenario, started and stepped, is the headless run step for step.
 """
 
 from __future__ import annotations
@@ -25,35 +27,33 @@ import numpy as np
 import pinocchio as pin
 
 from app.config.controller import CONTROLLERS, check_mode, is_orientation
-from app.config.errors import ConfigError
+from app.config.errors import ConfigError, Refusal
 from app.config.fields import check_float
 from app.config.scenario import FEATURE_SOURCES, MAX_ANGLE_DEG, SIMULATIONS, Scenario, load_scenario
-from app.control.factory import make_controller
 from app.control.reorient import orientation_waypoints
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
-from app.record.records import StepRecord, pack_step
-from app.runner.run import check_features_in_image, resolve_target
+from app.record.records import StepRecord
+from app.rig import Rig, TargetRates, check_features_in_image, scenario_goals
 from app.server import commands as cmd
+from app.server.control import Seat
 from app.server.snapshot import CapsuleView, Snapshot
-from app.sim.factory import make_feature_source, make_simulation
-from app.sim.world import BoardWorld
 
-MODE_LABELS = {"base_orientation": "Base orientation", "visual_servoing": "Visual servoing",
-               "reorient": "Reorient (strokes)"}
-CONTROLLER_LABELS = {"hierarchy": "Strict hierarchy (paper)", "placo": "PlaCo baseline"}
+PLACO_MODES = "the PlaCo baseline runs the base-orientation and visual-servoing modes, not reorient (the gaits are " \
+              "the hierarchy's)"
 
 
 @dataclass(frozen=True)
-class TargetLimits:
-    """How fast the controller's targets may follow the operator's goals."""
+class TargetLimits(TargetRates):
+    """How fast the controller's targets may follow the operator's goals, when a Stop is done, and what counts
+    as a stall."""
 
-    max_orientation_rate: float = np.radians(30.0)  # rad/s
-    max_feature_rate: float = 0.3  # normalized image units per second, per point
     rest_speed: float = 1e-4  # rad/s: a Stop is done when every joint is slower than this
     stall_window_s: float = 1.5
     stall_tolerance_rad: float = np.radians(0.5)
     stall_feature_tolerance: float = 2e-3
+    stall_check_hz: float = 100.0  # the stall watch looks at the error at most this often
+    control_idle_s: float = 60.0  # an operator idle this long (s) loses control to a browser that asked for it
 
 
 class TeleopSession:
@@ -61,14 +61,12 @@ class TeleopSession:
                  use_scenario_target: bool = False):
         self.robot = robot or RobotModel.load(scenario.robot)
         cfg = self.robot.config
-        self.capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
         self._view_capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
         self._view_data = self.robot.model.createData()
         self._rest_distance: tuple[bytes | None, float] = (None, float("inf"))  # (q, min distance) before a step
-        self.sim = None
-        self.camera = None
+        self.rig: Rig | None = None
         self.limits = limits or TargetLimits()
-        self.operator = ""  # the client holding control ("" : nobody; local commands are always obeyed)
+        self.seat = Seat(self.limits.control_idle_s)  # who drives
         self.recording = ""  # the file being recorded (the loop's recorder sets it), shown in snapshots
         self._load(scenario, use_scenario_target)
 
@@ -77,110 +75,95 @@ class TeleopSession:
         if scenario.robot != self.robot.config.name:
             raise ConfigError("robot", f"the scenario is for {scenario.robot!r}, this session runs "
                                        f"{self.robot.config.name!r}", scenario.source)
-        world = BoardWorld(self.robot, scenario.board.distance_m, scenario.board.size_m, self.robot.q_d)
-        goal = resolve_target(scenario, world, scenario.target, "target") if use_target else None
-        timeline = [(c.at_s, resolve_target(scenario, world, c.target, f"changes[{i}]"))
-                    for i, c in enumerate(scenario.changes)] if use_target else []
-        if scenario.controller == "placo" and scenario.mode != "base_orientation":
-            raise ConfigError("controller", "the PlaCo baseline only runs the base-orientation mode", scenario.source)
-        controller = make_controller(scenario.controller, self.robot, self.capsules, scenario.settings,
-                                     scenario.mode)
-        if self.camera is not None:
-            self.camera.close()
-        self.sim = make_simulation(scenario.sim, self.robot, scenario.physics_dt)
-        self.sim_name = scenario.sim
-        self.camera = make_feature_source(scenario.features, self.robot, world, scenario)
-        self.feature_source = scenario.features
+        rig = Rig(scenario, self.robot, self.limits)
+        try:
+            goals = scenario_goals(scenario, rig.world) if use_target else []
+        except ConfigError:
+            rig.close()
+            raise
+        if self.rig is not None:
+            self.rig.close()
+        self.rig = rig
         self.scenario = scenario
-        self.settings = scenario.settings
-        self.world = world
-        self.mode = scenario.mode
-        self.controller_name = scenario.controller
-        self.controller = controller
         self._reset_state()
-        if goal is not None:
-            self._set_goal(goal)
-        self._timeline = timeline
+        if goals:
+            goal = goals[0][1]
+            rig.set_goal(goal.value, goal.waypoints)
+        self._timeline = goals[1:]  # (step, goal): a scenario's changes, at the step their time falls on
         self.message = f"loaded {scenario.name}"
 
-    def _set_goal(self, goal) -> None:
-        self.goal_waypoints = []
-        if is_orientation(self.mode):
-            self.R_goal = np.asarray(goal, dtype=float).copy()
-        else:
-            self.s_goal = np.asarray(goal, dtype=float).copy()
-        self._errors.clear()
-        self.stalled = ""
-
     def _reset_state(self) -> None:
-        self.q = self.robot.q_d.copy()
-        self.v = np.zeros(self.robot.nv)
-        self.t = 0.0
-        self.steps = 0
+        self.rig.reset()
         self.run_state = "paused"
         self._pending_steps = 0
-        self.sim.reset(self.q)
-        self.camera.reset()
-        self.features = self.camera.measure(self.q, self.t)
+        self._stop_from_t = 0.0
+        self.stopped = ""  # what the Stop that paused the session did, until it moves again
         self._image_frame = -1
         self._image = None
         self._errors: deque[tuple[float, float]] = deque()
-        self.controller.reset(self.q, self.features if self.mode == "visual_servoing" else None)
-        self._seed_targets()
-        self.last = None
-        self.h = np.zeros(6)
-        self._errors_now = (self.orientation_error(), self.feature_error())
+        self.stalled = ""
         self.message = ""
 
-    def _seed_targets(self) -> None:
-        """Goals and targets where the robot is now: nothing moves until a goal changes."""
-        self.R_goal = self.base_rotation().copy()
-        self.R_cmd = self.R_goal.copy()
-        self.goal_waypoints: list[np.ndarray] = []
-        self.s_goal = self.features.s.copy()
-        self.s_cmd = self.s_goal.copy()
-        self.controller.seed_targets(self.q, self.features if self.mode == "visual_servoing" else None)
-        self._errors.clear()
-        self.stalled = ""
+    # --- the state, read (the rig owns it) ----------------------------------------------------------------------
+    @property
+    def q(self) -> np.ndarray:
+        return self.rig.q
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.rig.v
+
+    @property
+    def t(self) -> float:
+        return self.rig.t
+
+    @property
+    def steps(self) -> int:
+        return self.rig.steps
+
+    @property
+    def operator(self) -> str:
+        """The client holding control ("": nobody; the local process is always obeyed)."""
+        return self.seat.operator
+
+    @property
+    def mode(self) -> str:
+        return self.rig.mode
+
+    @property
+    def settings(self):
+        return self.rig.settings
+
+    @property
+    def controller(self):
+        return self.rig.controller
 
     def base_rotation(self) -> np.ndarray:
-        return pin.Quaternion(self.q[3:7]).matrix()
+        return self.rig.base_rotation()
 
     # --- commands ----------------------------------------------------------------------------------------------
     def apply(self, command, sender: str = "") -> str:
-        """Applies one command between steps; returns what happened. Raises ConfigError (state unchanged).
+        """Applies one command between steps; returns what happened. Raises Refusal (state unchanged).
 
         `sender` names a remote client (a browser): it must hold control (`TakeControl`) to command anything.
         The empty sender is the local process (a script or a test) and is always obeyed.
         """
-        if isinstance(command, cmd.TakeControl):
-            if self.operator and self.operator != sender:
-                raise ConfigError("Take control", "another client holds control; this one is read-only")
-            self.operator = sender
-            return "in control"
-        if isinstance(command, cmd.ReleaseControl):
-            if not sender or sender != self.operator:
-                return "not in control"
-            self.operator = ""
-            return "control released: " + self._on_Stop(cmd.Stop())  # nobody drives: it comes to rest
-        if isinstance(command, cmd.ClientGone):
-            if not sender or sender != self.operator:
-                return "watcher left"
-            self.operator = ""
-            return "operator left: " + self._on_Stop(cmd.Stop())
+        seated = self.seat.apply(command, sender)
+        if seated is not None:
+            message, stop = seated
+            return message + ": " + self._on_Stop(cmd.Stop()) if stop else message
         self.check_sender(sender, type(command).__name__)
         handler = getattr(self, f"_on_{type(command).__name__}", None)
         if handler is None:
-            raise ConfigError("command", f"unknown command {type(command).__name__}")
+            raise Refusal("command", f"unknown command {type(command).__name__}")
         return handler(command)
 
     def check_sender(self, sender: str, what: str) -> None:
-        if sender and sender != self.operator:
-            raise ConfigError(what, "read-only: take control first" if not self.operator
-                              else "read-only: another client holds control")
+        self.seat.check(sender, what)
 
     def _on_Start(self, c: cmd.Start) -> str:
         self.run_state = "running"
+        self.stopped = ""
         return "running"
 
     def _on_Pause(self, c: cmd.Pause) -> str:
@@ -188,14 +171,20 @@ class TeleopSession:
             return "stopping: the robot is coming to rest first"
         self.run_state = "paused"
         self._pending_steps = 0
+        self.stopped = ""
         return "paused"
 
     def _on_Stop(self, c: cmd.Stop) -> str:
+        if self.run_state == "stopping":
+            return "stopping"
         if self.at_rest():
             self.run_state = "paused"
+            self._pending_steps = 0
             self._seed_targets()
+            self.stopped = self.message = "stopped: at rest"
             return "stopped"
         self.run_state = "stopping"
+        self._stop_from_t = self.t
         return "stopping"
 
     def _on_Reset(self, c: cmd.Reset) -> str:
@@ -204,93 +193,76 @@ class TeleopSession:
         return "reset to q_d"
 
     def _on_Step(self, c: cmd.Step) -> str:
-        n = int(check_float("steps", c.n, minimum=1, maximum=10_000))
+        n = int(check_float("steps", c.n, minimum=1, maximum=10_000, error=Refusal))
         if self.run_state != "paused":
-            raise ConfigError("Step", "steps one control step at a time only while paused")
+            raise Refusal("Step", "steps one control step at a time only while paused")
         self._pending_steps += n
+        self.stopped = ""
         return f"stepping {n}"
 
     def _on_SetMode(self, c: cmd.SetMode) -> str:
-        mode = check_mode(c.mode)
+        mode = check_mode(c.mode, Refusal)
         if mode == self.mode:
             return f"mode {mode}"
-        if self.controller_name == "placo" and mode != "base_orientation":
-            raise ConfigError("Mode", "the PlaCo baseline only runs the base-orientation mode")
-        if mode == "visual_servoing":
-            check_features_in_image(self.features.s, self.robot.camera, 0.0, "Mode")
-        self.controller.set_mode(mode, self.q, self.features if mode == "visual_servoing" else None)
-        self.mode = mode
-        self._seed_targets()
+        if self.rig.controller_name == "placo" and mode == "reorient":
+            raise Refusal("Mode", PLACO_MODES)
+        self.rig.set_mode(mode)
+        self._clear_stall()
         return f"mode {mode}"
 
     def _on_SetController(self, c: cmd.SetController) -> str:
         if c.name not in CONTROLLERS:
-            raise ConfigError("Controller", f"unknown controller {c.name!r} (known: {', '.join(CONTROLLERS)})")
-        if c.name == self.controller_name:
+            raise Refusal("Controller", f"unknown controller {c.name!r} (known: {', '.join(CONTROLLERS)})")
+        if c.name == self.rig.controller_name:
             return f"controller {c.name}"
-        if c.name == "placo" and self.mode != "base_orientation":
-            raise ConfigError("Controller", "the PlaCo baseline only runs the base-orientation mode")
+        if c.name == "placo" and self.mode == "reorient":
+            raise Refusal("Controller", PLACO_MODES)
         if not self.at_rest():
-            raise ConfigError("Controller", "stop the robot before switching controllers (it would start from "
+            raise Refusal("Controller", "stop the robot before switching controllers (it would start from "
                                             "rest and jump)")
-        self.controller = make_controller(c.name, self.robot, self.capsules, self.settings, self.mode)
-        self.controller_name = c.name
-        self._restart_at_rest()
+        self.rig.set_controller(c.name)
         return f"controller {c.name}"
-
-    def _restart_at_rest(self) -> None:
-        """After a controller or simulation switch (at rest): the controller starts from `v = 0`, and the
-        targets it tracks from where the robot is; the operator's goals stay."""
-        self.controller.reset(self.q, self.features if self.mode == "visual_servoing" else None)
-        self.R_cmd = self.base_rotation().copy()
-        self.s_cmd = self.features.s.copy()
 
     def _on_SetSimulation(self, c: cmd.SetSimulation) -> str:
         if c.name not in SIMULATIONS:
-            raise ConfigError("Simulation", f"unknown simulation {c.name!r} (known: {', '.join(SIMULATIONS)})")
-        if c.name == self.sim_name:
+            raise Refusal("Simulation", f"unknown simulation {c.name!r} (known: {', '.join(SIMULATIONS)})")
+        if c.name == self.rig.sim_name:
             return f"simulation {c.name}"
         if not self.at_rest():
-            raise ConfigError("Simulation", "stop the robot before switching simulations")
-        self.sim = make_simulation(c.name, self.robot, self.scenario.physics_dt)
-        self.sim.reset(self.q)
-        self.sim_name = c.name
-        self.v = np.zeros_like(self.v)
-        self._restart_at_rest()
+            raise Refusal("Simulation", "stop the robot before switching simulations")
+        self.rig.set_simulation(c.name)
         return f"simulation {c.name}"
 
     def _on_SetFeatureSource(self, c: cmd.SetFeatureSource) -> str:
         if c.name not in FEATURE_SOURCES:
-            raise ConfigError("Features", f"unknown feature source {c.name!r} (known: {', '.join(FEATURE_SOURCES)})")
-        if c.name == self.feature_source:
-            return f"features {c.name}"
-        self.camera.close()
-        self.camera = make_feature_source(c.name, self.robot, self.world, self.scenario)
-        self.camera.reset()
-        self.feature_source = c.name
-        self.features = self.camera.measure(self.q, self.t)
+            raise Refusal("Features", f"unknown feature source {c.name!r} (known: {', '.join(FEATURE_SOURCES)})")
+        if c.name != self.rig.feature_source:
+            self.rig.set_feature_source(c.name)
         return f"features {c.name}"
 
     def _on_SetOrientationTarget(self, c: cmd.SetOrientationTarget) -> str:
         rpy = cmd.as_finite("Target roll/pitch/yaw", c.rpy, (3,))
-        if np.any(np.abs(rpy) > np.radians(MAX_ANGLE_DEG)):
-            raise ConfigError("Target roll/pitch/yaw", f"angles must be within +-{MAX_ANGLE_DEG:g} deg")
-        self.R_goal = pin.rpy.rpyToMatrix(*rpy)
+        for axis, angle in zip(("roll", "pitch", "yaw"), rpy, strict=True):
+            if abs(angle) > np.radians(MAX_ANGLE_DEG):
+                raise Refusal(f"Target {axis} (deg)", f"{np.degrees(angle):g} is beyond +-{MAX_ANGLE_DEG:g} deg")
+        R = pin.rpy.rpyToMatrix(*rpy)
+        if not is_orientation(self.mode):  # kept for the display; the orientation modes seed their own
+            self.rig.R_goal = R
+            return "orientation goal set (used in an orientation mode)"
         # A turn beyond 150 deg about one world axis (360 deg yaw is the start orientation as a matrix): waypoints
         # along the way, handed to the reorientation planner
-        self.goal_waypoints = orientation_waypoints(np.eye(3), np.asarray(rpy, dtype=float))
-        self._errors.clear()
-        self.stalled = ""
-        return "orientation goal set" + (f" ({len(self.goal_waypoints)} waypoints)" if self.goal_waypoints else "")
+        waypoints = orientation_waypoints(np.eye(3), np.asarray(rpy, dtype=float))
+        self.rig.set_goal(R, waypoints, shaped=True)
+        self._clear_stall()
+        return "orientation goal set" + (f" ({len(waypoints)} waypoints)" if waypoints else "")
 
     def _on_SetFeatureTarget(self, c: cmd.SetFeatureTarget) -> str:
         if self.mode != "visual_servoing":
-            raise ConfigError("desired features", "switch Mode to visual servoing first")
-        s_d = cmd.as_finite("desired features", c.s_d, self.s_goal.shape)
-        check_features_in_image(s_d, self.robot.camera, 0.0, "desired features")
-        self.s_goal = s_d.copy()
-        self._errors.clear()
-        self.stalled = ""
+            raise Refusal("desired features", "switch Mode to visual servoing first")
+        s_d = cmd.as_finite("desired features", c.s_d, self.rig.s_goal.shape)
+        check_features_in_image(s_d, self.robot.camera, 0.0, "desired features", error=Refusal)
+        self.rig.set_goal(s_d, shaped=True)
+        self._clear_stall()
         return "feature goal set"
 
     def _on_SetGains(self, c: cmd.SetGains) -> str:
@@ -301,9 +273,9 @@ class TeleopSession:
                   "d_s": dict(minimum=0.0, maximum=self.settings.d_activation - 1e-3)}
         for key, value in values.items():  # every controller gets the same checks, all before any is applied
             cmd.as_finite(names[key], value, ())
-            values[key] = check_float(names[key], value, **limits[key])
+            values[key] = check_float(names[key], value, **limits[key], error=Refusal)
         self.controller.set_gains(**values)
-        self.settings = dataclasses.replace(self.settings, **values)
+        self.rig.settings = dataclasses.replace(self.settings, **values)
         return "gains " + ", ".join(f"{names[k]}={v:g}" for k, v in values.items())
 
     def _on_LoadScenario(self, c: cmd.LoadScenario) -> str:
@@ -319,7 +291,7 @@ class TeleopSession:
         return self.run_state in ("running", "stopping") or self._pending_steps > 0
 
     def at_rest(self) -> bool:
-        return bool(np.max(np.abs(self.v[6:]), initial=0.0) < self.limits.rest_speed)
+        return bool(np.max(np.abs(self.rig.v[6:]), initial=0.0) < self.limits.rest_speed)
 
     def advance(self) -> bool:
         """One control step if the run state asks for one. Returns whether time advanced."""
@@ -327,84 +299,63 @@ class TeleopSession:
             return False
         if self._pending_steps > 0:
             self._pending_steps -= 1
-        dt = self.settings.dt
+        rig = self.rig
         stopping = self.run_state == "stopping"
-        vs = self.mode == "visual_servoing"
-        while self._timeline and self.t >= self._timeline[0][0] - 1e-9 and not stopping:
-            self._set_goal(self._timeline.pop(0)[1])
-        if not stopping:
-            self._shape_targets(dt)
-        res = self.controller.step(self.q, self.features if vs else None, hold=stopping)
-        q_next, v_real = self.sim.step(self.q, res.v, dt)
-        self.h = self.sim.integrated_momentum(self.q, q_next, dt)
-        self.q, self.v = q_next, v_real
-        self.t += dt
-        self.steps += 1
-        self.features = self.camera.measure(self.q, self.t)
-        self.last = res
-        self._errors_now = (self.orientation_error(), self.feature_error())
+        while self._timeline and rig.steps >= self._timeline[0][0] and not stopping:
+            goal = self._timeline.pop(0)[1]
+            rig.set_goal(goal.value, goal.waypoints)
+            self._clear_stall()
+        rig.step(hold=stopping)
         self._watch_stall()
         if stopping and self.at_rest():
             self.run_state = "paused"
-            self.v = np.zeros_like(self.v)
-            self.controller.reset(self.q, self.features if vs else None)
+            rig.v = np.zeros_like(rig.v)
+            rig.controller.reset(rig.q, rig.features if rig.servoing else None)
             self._seed_targets()
-            self.message = "stopped: at rest"
+            self.stopped = self.message = f"stopped: at rest after {rig.t - self._stop_from_t:.2f} s of braking"
         return True
 
-    def _shape_targets(self, dt: float) -> None:
-        if self.mode == "reorient" or self.goal_waypoints:  # strokes are smooth by construction: the planner
-            self.R_cmd = self.R_goal.copy()  # needs the goal itself
-            if self.goal_waypoints and hasattr(self.controller, "plan"):
-                self.controller.set_orientation_target(self.R_cmd, self.goal_waypoints)
-                self.goal_waypoints = []  # handed over: the controller drops each as it passes it
-            elif not self.goal_waypoints:
-                self.controller.set_orientation_target(self.R_cmd)
-            return
-        if is_orientation(self.mode):
-            e = pin.log3(self.R_cmd.T @ self.R_goal)
-            angle = float(np.linalg.norm(e))
-            step = min(angle, self.limits.max_orientation_rate * dt)
-            if angle > 0.0:
-                self.R_cmd = self.R_cmd @ pin.exp3(e * (step / angle))
-            self.controller.set_orientation_target(self.R_cmd)
-        else:
-            delta = self.s_goal - self.s_cmd
-            norm = np.linalg.norm(delta, axis=1, keepdims=True)
-            max_step = self.limits.max_feature_rate * dt
-            delta *= np.minimum(1.0, max_step / np.maximum(norm, 1e-12))
-            self.s_cmd = self.s_cmd + delta
-            self.controller.set_feature_target(self.s_cmd, delta / dt)
+    def _seed_targets(self) -> None:
+        self.rig.seed_targets()
+        self._clear_stall()
+
+    def _clear_stall(self) -> None:
+        self._errors.clear()
+        self.stalled = ""
 
     # --- what is shown -------------------------------------------------------------------------------------------
     def orientation_error(self) -> float:
         """Angle (rad) between the base and the operator's goal."""
-        return float(np.linalg.norm(pin.log3(self.base_rotation().T @ self.R_goal)))
+        return self.rig.orientation_error()
 
     def feature_error(self) -> float:
-        return float(np.linalg.norm(self.features.s - self.s_goal))
+        return self.rig.feature_error()
 
     def _watch_stall(self) -> None:
-        """A goal the robot no longer gets closer to, with some constraint binding: say which, not silence."""
+        """A goal the robot no longer gets closer to, with some constraint binding: say which, not silence. It
+        looks at the error at most `stall_check_hz` times a second of simulation time: a stall takes seconds."""
         if self.run_state != "running":
             return
-        if getattr(self.controller, "stroking", False):  # reorienting with strokes: progress comes per cycle
-            self.stalled = ""
-            self._errors.clear()
+        rig = self.rig
+        if getattr(rig.controller, "stroking", False):  # reorienting with strokes: progress comes per cycle
+            self._clear_stall()
+            return
+        every = max(1, round(1.0 / (self.limits.stall_check_hz * rig.settings.dt)))
+        if rig.steps % every:
             return
         orientation = is_orientation(self.mode)
-        err = self._errors_now[0] if orientation else self._errors_now[1]
+        err = rig.error()
         tol = self.limits.stall_tolerance_rad if orientation else self.limits.stall_feature_tolerance
-        self._errors.append((self.t, err))
-        while self._errors and self._errors[0][0] < self.t - self.limits.stall_window_s:
+        t = rig.t
+        self._errors.append((t, err))
+        while self._errors and self._errors[0][0] < t - self.limits.stall_window_s:
             self._errors.popleft()
         t0, e0 = self._errors[0]
-        target_settled = self._target_settled()
-        if err < tol or not target_settled or self.t - t0 < 0.9 * self.limits.stall_window_s:
+        if err < tol or not rig.target_settled() or t - t0 < 0.9 * self.limits.stall_window_s:
             self.stalled = ""
             return
         if e0 - err < 0.02 * e0:
-            active = self.controller.active_constraints()
+            active = rig.controller.active_constraints()
             limits = [a.split(":", 1)[1] for a in active if a.startswith("position:")]
             pairs = [a.split(":", 1)[1] for a in active if a.startswith("collision:")]
             if limits:
@@ -416,27 +367,9 @@ class TeleopSession:
         else:
             self.stalled = ""
 
-    def _target_settled(self) -> bool:
-        if is_orientation(self.mode):
-            return float(np.linalg.norm(pin.log3(self.R_cmd.T @ self.R_goal))) < 1e-9
-        return float(np.max(np.abs(self.s_cmd - self.s_goal))) < 1e-12
-
     def packed_step_record(self) -> tuple:
-        """The last step as the loop queues it to the recorder, `StepRecord.pack`'s form built without the record
-        (the loop's own cost of recording: copies and the last result, nothing recomputed)."""
-        res = self.last
-        dynamic = self.sim_name == "dynamic"
-        h = self.h
-        scalars = (  # in StepRecord._SCALARS order
-            self.steps, self.t, self.mode, self.run_state, "paused" if res is None else res.status,
-            self._errors_now[0], self._errors_now[1], float(np.sqrt(h.dot(h))),
-            0.0 if res is None else res.momentum_residual, float("inf") if res is None else res.min_distance,
-            0.0 if res is None else 1e3 * sum(res.timing.values()), [] if res is None else list(res.relaxed),
-            self.controller.active_pairs(), self.sim_name, self.sim.prediction_gap() if dynamic else 0.0,
-            self.camera.message)
-        arrays = (self.q, self.v, pin.rpy.matrixToRpy(self.R_goal), pin.rpy.matrixToRpy(self.R_cmd),  # _ARRAYS
-                  self.features.s, self.s_goal, self.s_cmd, self.sim.q_pred if dynamic else None)
-        return pack_step(scalars, arrays)
+        """The last step as the loop queues it to the recorder (the rig's one record builder)."""
+        return self.rig.packed_record(self.run_state)
 
     def step_record(self) -> StepRecord:
         """The last step as the recorder keeps it (what the loop queues, unpacked: one definition of both)."""
@@ -456,58 +389,66 @@ class TeleopSession:
                               self.settings.d_activation)
 
     def snapshot(self, detail: bool = True) -> Snapshot:
-        res = self.last
-        vs = self.mode == "visual_servoing"
+        rig = self.rig
+        res = rig.last
+        vs = rig.servoing
         active = ()
         if detail and res is not None:
-            active = self.controller.active_constraints()
+            active = rig.controller.active_constraints()
         status = "paused" if res is None else res.status
+        features = rig.features
+        s_goal = features.s if rig.s_goal is None else rig.s_goal
+        s_cmd = features.s if rig.s_cmd is None else rig.s_cmd
+        dynamic = rig.sim_name == "dynamic"
         return Snapshot(
-            t=self.t,
-            steps=self.steps,
+            t=rig.t,
+            steps=rig.steps,
             dt=self.settings.dt,
             run_state=self.run_state,
+            stopped=self.stopped,
             mode=self.mode,
-            controller=self.controller_name,
+            controller=rig.controller_name,
             robot=self.robot.config.name,
             scenario=self.scenario.name,
-            q=self.q.copy(),
-            v=self.v.copy(),
-            goal_rpy=pin.rpy.matrixToRpy(self.R_goal),
-            target_rpy=pin.rpy.matrixToRpy(self.R_cmd),
-            orientation_error=self.orientation_error(),
-            s=self.features.s.copy(),
-            s_visible=self.features.visible.copy(),
-            s_goal=self.s_goal.copy(),
-            s_cmd=self.s_cmd.copy(),
-            feature_error=self.feature_error(),
-            momentum_norm=float(np.linalg.norm(self.h)),
+            q=rig.q.copy(),
+            v=rig.v.copy(),
+            goal_rpy=pin.rpy.matrixToRpy(rig.R_goal),
+            target_rpy=pin.rpy.matrixToRpy(rig.R_cmd),
+            orientation_error=rig.orientation_error(),
+            s=features.s.copy(),
+            s_visible=features.visible.copy(),
+            s_goal=s_goal.copy(),
+            s_cmd=s_cmd.copy(),
+            feature_error=float(np.linalg.norm(features.s - s_goal)),
+            momentum_norm=float(np.linalg.norm(rig.h)),
             momentum_residual=0.0 if res is None else res.momentum_residual,
             min_distance=self._min_distance_at_rest() if res is None else res.min_distance,
             qp_status=status if not vs or res is None or res.features_visible else
-            f"features lost, holding: {self.camera.message or 'not all in view'}",
+            f"features lost, holding: {rig.camera.message or 'not all in view'}",
             relaxed=() if res is None else res.relaxed,
             active=active,
             stalled=self.stalled,
             step_ms=0.0 if res is None else 1e3 * sum(res.timing.values()),
             gains={"lambda": self.settings.lambda_, "k_posture": self.settings.k_posture, "d_s": self.settings.d_s},
             message=self.message,
-            operator=self.operator,
+            operator=self.seat.operator,
+            control_request=self.seat.request,
+            control_idle_s=self.seat.idle_s,
             recording=self.recording,
-            board=self.world.corners.copy(),
-            sim=self.sim_name,
-            feature_source=self.feature_source,
-            q_pred=self.sim.q_pred.copy() if self.sim_name == "dynamic" else None,
-            prediction_gap=self.sim.prediction_gap() if self.sim_name == "dynamic" else 0.0,
+            board=rig.world.corners.copy(),
+            sim=rig.sim_name,
+            feature_source=rig.feature_source,
+            q_pred=rig.sim.q_pred.copy() if dynamic else None,
+            prediction_gap=rig.sim.prediction_gap() if dynamic else 0.0,
             camera_image=self._camera_jpeg() if detail else None,
-            camera_frame=self.camera.frames,
-            camera_message=self.camera.message,
+            camera_frame=rig.camera.frames,
+            camera_message=rig.camera.message,
             strokes=self._strokes(),
             capsules=self.capsule_view() if detail else None,
         )
 
     def _strokes(self) -> str:
-        plan = getattr(self.controller, "plan", None)
+        plan = getattr(self.rig.controller, "plan", None)
         if plan is None or not plan.gait:
             return ""
         return (f"{plan.phase} {plan.gait} x{plan.scale:g}: {plan.cycles_done} cycles done, ~{plan.cycles_left} left, "
@@ -515,17 +456,18 @@ class TeleopSession:
 
     def _camera_jpeg(self) -> bytes | None:
         """The last rendered frame, encoded once per frame (the loop publishes more often than the camera runs)."""
-        if self.camera.image is None:
+        camera = self.rig.camera
+        if camera.image is None:
             return None
-        if self._image_frame != self.camera.frames:
+        if self._image_frame != camera.frames:
             import io
 
             from PIL import Image
 
             buf = io.BytesIO()
-            Image.fromarray(self.camera.image).save(buf, format="JPEG", quality=85)
+            Image.fromarray(camera.image).save(buf, format="JPEG", quality=85)
             self._image = buf.getvalue()
-            self._image_frame = self.camera.frames
+            self._image_frame = camera.frames
         return self._image
 
 

@@ -52,6 +52,7 @@ class LoopTiming:
     priority: str = "normal"  # the loop process's scheduling priority
     step_ms_median: float = 0.0  # the whole session step: advance, recording and publishing
     step_ms_p99: float = 0.0
+    controller_ms_median: float = 0.0  # the controller's step alone, as `bench` times it
 
 
 @dataclass
@@ -59,7 +60,7 @@ class Snapshot:
     t: float
     steps: int
     dt: float
-    run_state: str
+    run_state: str  # paused, running or stopping (braking to rest)
     mode: str
     controller: str
     robot: str
@@ -95,6 +96,11 @@ class Snapshot:
     camera_frame: int = 0  # frames rendered so far: the image changed when this did
     camera_message: str = ""  # lost markers
     strokes: str = ""  # the reorientation in progress: gait, cycles done and left, time to target
+    recording_error: str = ""  # why the last recording failed (the recorder died, the disk filled), "" if it did not
+    stopped: str = ""  # paused by a Stop: what it did ("stopped: at rest after 0.06 s of braking"), "" otherwise
+    control_request: str = ""  # a watcher that asked for control, "" if none
+    control_idle_s: float = 60.0  # how long the operator may be idle before a pending request takes control
+    recording_queued: int = 0  # items the loop has queued for the recorder so far (they stop when it fails)
     capsules: CapsuleView | None = None
     timing: LoopTiming = field(default_factory=LoopTiming)
     seq: int = 0  # incremented by the loop at every publication

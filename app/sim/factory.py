@@ -10,9 +10,6 @@ from app.model.robot_model import RobotModel
 from app.sim.kinematic import make_kinematic_simulation
 from app.sim.world import BoardWorld
 
-SIMULATION_LABELS = {"kinematic": "Kinematic", "dynamic": "Dynamic"}
-FEATURE_LABELS = {"projected": "Projected", "rendered": "Rendered"}
-
 
 def make_simulation(kind: str, robot: RobotModel, physics_dt: float = 1e-3, core: str = "compiled"):
     """`core`: the kinematic simulation's base solve in C++ ("compiled") or its Python reference ("python"), also

@@ -1,3 +1,4 @@
+// KinematicSimulation: see kinematic.hpp (and kinematic.py, the reference).
 #include "app/sim/kinematic.hpp"
 
 #include <cmath>
@@ -8,17 +9,10 @@
 #include <pinocchio/algorithm/center-of-mass.hpp>
 #include <pinocchio/algorithm/centroidal.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
-#include <pinocchio/serialization/model.hpp>
 
 namespace orbit::sim {
 
-pinocchio::Model model_from_string(const std::string& text) {
-  pinocchio::Model model;
-  model.loadFromString(text);
-  return model;
-}
-
-KinematicStepper::KinematicStepper(const pinocchio::Model& model, int max_iterations, double tol)
+KinematicSimulation::KinematicSimulation(const pinocchio::Model& model, int max_iterations, double tol)
     : model_(model),
       data_(model_),
       max_iterations_(max_iterations),
@@ -26,17 +20,17 @@ KinematicStepper::KinematicStepper(const pinocchio::Model& model, int max_iterat
       delta_(model_.nv),
       q_mid_(model_.nq),
       diff_(model_.nv) {
-  if (model_.nv < 6) throw std::invalid_argument("KinematicStepper: the model has no free-flyer base");
+  if (model_.nv < 6) throw std::invalid_argument("KinematicSimulation: the model has no free-flyer base");
 }
 
-void KinematicStepper::base_from_momentum(const Eigen::Ref<const Vector>& q_mid) {
+void KinematicSimulation::base_from_momentum(const Eigen::Ref<const Vector>& q_mid) {
   const auto& Ag = pinocchio::computeCentroidalMap(model_, data_, q_mid);
   Ab_ = Ag.leftCols<6>();
   base_.noalias() = Ag.rightCols(model_.nv - 6) * delta_.tail(model_.nv - 6);
   base_ = -Ab_.partialPivLu().solve(base_);
 }
 
-int KinematicStepper::step(const Eigen::Ref<const Vector>& q, const Eigen::Ref<const Vector>& v, double dt,
+int KinematicSimulation::step(const Eigen::Ref<const Vector>& q, const Eigen::Ref<const Vector>& v, double dt,
                            Eigen::Ref<Vector> q_next, Eigen::Ref<Vector> v_real) {
   delta_ = v * dt;
   double change = INFINITY;
@@ -60,7 +54,7 @@ int KinematicStepper::step(const Eigen::Ref<const Vector>& q, const Eigen::Ref<c
   return it;
 }
 
-void KinematicStepper::integrated_momentum(const Eigen::Ref<const Vector>& q, const Eigen::Ref<const Vector>& q_next,
+void KinematicSimulation::integrated_momentum(const Eigen::Ref<const Vector>& q, const Eigen::Ref<const Vector>& q_next,
                                            double dt, Eigen::Ref<Vector6> h) {
   pinocchio::interpolate(model_, q, q_next, 0.5, q_mid_);
   const auto& Ag = pinocchio::computeCentroidalMap(model_, data_, q_mid_);
@@ -69,7 +63,7 @@ void KinematicStepper::integrated_momentum(const Eigen::Ref<const Vector>& q, co
   h /= dt;
 }
 
-Eigen::Vector3d KinematicStepper::com(const Eigen::Ref<const Vector>& q) {
+Eigen::Vector3d KinematicSimulation::com(const Eigen::Ref<const Vector>& q) {
   return pinocchio::centerOfMass(model_, data_, q);
 }
 

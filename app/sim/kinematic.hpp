@@ -1,7 +1,8 @@
-// The kinematic simulation's momentum-conserving base solve (the compiled twin of app/sim/kinematic.py).
+// KinematicSimulation (mirrors kinematic.py's KinematicSimulation): the kinematic simulation's momentum-conserving
+// base solve, bound as app.sim._sim_core (_sim_core.cpp).
 #pragma once
 
-#include <string>
+#include <pinocchio/fwd.hpp>  // first: it sets Boost.MPL's limits for Pinocchio's joint variants
 
 #include <Eigen/Core>
 #include <pinocchio/multibody/data.hpp>
@@ -15,9 +16,9 @@ using Vector6 = Eigen::Matrix<double, 6, 1>;
 /// The joints move by the commanded joint velocities; the base displacement solves
 /// `A(q_mid) difference(q, q_next) = 0`, `q_mid = interpolate(q, q_next, 1/2)`, by iterating the midpoint
 /// (a fixed point): the midpoint rule, second-order accurate, momentum exact at the midpoint.
-class KinematicStepper {
+class KinematicSimulation {
  public:
-  KinematicStepper(const pinocchio::Model& model, int max_iterations = 30, double tol = 1e-14);
+  KinematicSimulation(const pinocchio::Model& model, int max_iterations = 30, double tol = 1e-14);
 
   /// `q_next` and the velocity realised, `difference(q, q_next) / dt`; returns the iterations taken.
   /// Throws std::runtime_error when the fixed point has not converged to 1e-9.
@@ -45,8 +46,5 @@ class KinematicStepper {
   Vector6 base_;
   Eigen::Matrix<double, 6, 6> Ab_;
 };
-
-/// A Pinocchio model from the text of Python's `model.saveToString()`.
-pinocchio::Model model_from_string(const std::string& text);
 
 }  // namespace orbit::sim

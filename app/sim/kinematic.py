@@ -17,21 +17,15 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from app.config.errors import ConfigError
-from app.control.kinematics import base_velocity_from_momentum
+from app.model.compiled import compiled_module
+from app.model.momentum import base_velocity_from_momentum
 from app.model.robot_model import RobotModel
 
 CORES = ("compiled", "python")
 
 
 def sim_core():
-    """The compiled module; a missing build is an error that says how to build it, never a silent slow path."""
-    try:
-        from app.sim import _sim_core
-    except ImportError as e:
-        raise ConfigError("core", f"the compiled simulation core app.sim._sim_core is not built ({e}): run `make` "
-                                  '(it needs a C++17 compiler), or set core = "python"') from None
-    return _sim_core
+    return compiled_module("app.sim._sim_core", "the compiled simulation core")
 
 
 class KinematicSimulation:
@@ -79,7 +73,7 @@ class CompiledKinematicSimulation(KinematicSimulation):
 
     def __init__(self, robot: RobotModel, max_iterations: int = 30, tol: float = 1e-14):
         super().__init__(robot, max_iterations, tol)
-        self._core = sim_core().KinematicStepper(robot.model.saveToString(), max_iterations, tol)
+        self._core = sim_core().KinematicSimulation(robot.model.saveToString(), max_iterations, tol)
         self.iterations = 0  # of the last step's fixed point
 
     def step(self, q: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

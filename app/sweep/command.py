@@ -105,9 +105,13 @@ def _sweep(sweep, args) -> int:
     print(f"orbit-teleop: {len(sweep.variants)} variants, {skipped} already done, {len(todo)} to run -> {out}",
           file=sys.stderr, flush=True)
     interrupted = False
-    if todo:
-        interrupted = _run_on_ray(sweep, out, args)
-    _, stats = finish(out)
+    try:
+        if todo:
+            interrupted = _run_on_ray(sweep, out, args)
+        _, stats = finish(out)
+    except OSError as e:  # a full disk: the runs written so far stay, and the next run goes on from them
+        raise ConfigError("--out", f"cannot write {e.filename or out}: {e.strerror or e}; the variants written "
+                                   "so far are kept (run again to go on)") from None
     frac = stats["reached_fraction"]
     print(f"{sweep.path.name}: {stats['ok']} ok, {stats['failed']} failed of {len(sweep.variants)}"
           + ("" if frac is None else f" | reached {100 * frac:.1f} %")

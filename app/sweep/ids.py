@@ -11,16 +11,15 @@ import dataclasses
 import hashlib
 import json
 from importlib import metadata as importlib_metadata
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from app.config.paths import ROOT
 from app.config.scenario import Scenario
 
 EXCLUDED = ("name", "description", "source", "data")
 ID_LENGTH = 12
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _plain(name: str, value: Any) -> tuple[str, Any]:

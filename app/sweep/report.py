@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from app.figures import save_figure
+from app.record.figures import save_figure
 from app.sweep.results import finite, read_sweep_json
 from app.sweep.spec import target_rotation
 

@@ -8,6 +8,7 @@ plots at `plot_hz`) and viser's own callback threads. A slow browser slows this 
 from __future__ import annotations
 
 import io
+import sys
 import threading
 import time
 from collections import deque
@@ -18,18 +19,21 @@ import pinocchio as pin
 import viser
 from PIL import Image
 
-from app.config.robot import ROBOT_MODELS_DIR
-from app.model.frames import rotation_from_wxyz, wxyz_from_rotation
+from app.config.paths import SCENARIOS_DIR
+from app.model.frames import wxyz_from_rotation
 from app.model.robot_model import RobotModel
 from app.server import commands as cmd
 from app.server.loop import LoopProcess, LoopSpec
 from app.server.snapshot import Snapshot
+from app.ui.access import Access, start_viser
 from app.ui.capsule_view import CapsuleLayer
+from app.ui.client_scene import CameraViews, ClientScene
+from app.ui.drive import Drive
 from app.ui.panel import ClientPanel
 from app.ui.robot_view import RobotView
-from app.ui.world_view import add_feature_panel, add_goal_frame, add_world, place_viewer
+from app.ui.world_view import add_goal_frame, add_world, place_viewer
 
-SCENARIOS_DIR = ROBOT_MODELS_DIR.parent / "scenarios"
+CAPSULE_PERIOD_S = 0.1  # the capsules redraw at most 10 times a second: each redraw costs a software-rendering page
 
 
 def scenario_presets(robot: str, directory: Path = SCENARIOS_DIR) -> dict[str, str]:
@@ -44,6 +48,9 @@ def scenario_presets(robot: str, directory: Path = SCENARIOS_DIR) -> dict[str, s
         except Exception:  # a broken file is reported when it is loaded, not here
             out[path.stem] = str(path)
     return out
+
+
+EXIT_LOOP_DIED = 3  # `serve`'s status when the loop process dies: restarting is a supervisor's job
 
 
 class History:
@@ -74,7 +81,11 @@ class History:
 
 class TeleopApp:
     def __init__(self, spec: LoopSpec, host: str = "127.0.0.1", port: int = 8080, publish_hz: float = 30.0,
-                 plot_hz: float = 12.0, status_hz: float = 10.0, plot_window_s: float = 20.0):
+                 plot_hz: float = 12.0, status_hz: float = 10.0, plot_window_s: float = 20.0,
+                 access: Access | None = None):
+        self.access = access
+        self.exit_status = 0  # 3 once the loop process has died (`fault` says how)
+        self.fault = ""
         self.loop = LoopProcess(spec).start()
         try:
             self._build(spec, host, port, publish_hz, plot_hz, status_hz, plot_window_s)
@@ -87,32 +98,32 @@ class TeleopApp:
         self.robot = RobotModel.load(spec.robot)
         self.camera = self.robot.camera
         self.presets = scenario_presets(spec.robot)
-        self.server = viser.ViserServer(host=host, port=port, label="Orbit Teleop", verbose=False)
+        self.server = start_viser(self.access, host=host, port=port, label="Orbit Teleop", verbose=False)
         self.port = self.server.get_port()
         self.host = host
         scene = self.server.scene
         self.board = add_world(self.server, snap.board)
         self.robot_view = RobotView(self.server, self.robot)
         self.goal_frame = add_goal_frame(self.server)
-        scene.add_label("/goal/label", "target", position=(0.0, 0.0, 0.38))
         self.base_frame = scene.add_frame("/base", axes_length=0.2, axes_radius=0.012, origin_radius=0.0)
         self.prediction_frame = scene.add_frame("/prediction", axes_length=0.3, axes_radius=0.005,
                                                 origin_radius=0.0, visible=False)
         scene.add_label("/prediction/label", "kinematic prediction", position=(0.32, 0.0, 0.0))
-        self.gizmo = scene.add_transform_controls("/gizmo", scale=0.45, disable_axes=True, disable_sliders=True,
-                                                  depth_test=False)
-        self.gizmo.on_update(self._gizmo_moved)
         self.capsules = CapsuleLayer(self.server, snap.capsules)
-        self.camera_layer = add_feature_panel(self.server, self.camera, self._markers_moved)
+        self._com_data = self.robot.model.createData()
         self.panels: dict[int, ClientPanel] = {}
+        self.scenes: dict[int, ClientScene] = {}  # each browser's gizmo and camera view
+        self.drive = Drive(self)
+        self.camera_layer = CameraViews(self)
+        self._capsules_at = 0.0
+        self._last_q: np.ndarray | None = None
         self._panels_lock = threading.Lock()
         self.history = History(plot_window_s)
         self.published: deque[tuple[float, bool]] = deque(maxlen=10000)  # (wall time, robot moved), per frame
         self.commands_received: deque[tuple[float, object]] = deque(maxlen=1000)
-        self._gizmo_dragging = False
+        self._recording_error = ""
         self._download_to: int | None = None
         self.finished_recordings: list[str] = []
-        self._shown_goal_rpy = None
         self._frame: tuple[int, Image.Image | None] = (-1, None)
         self._closed = threading.Event()
         self.server.on_client_connect(self._connect)
@@ -127,6 +138,8 @@ class TeleopApp:
         q = snap.q
         base_R = pin.Quaternion(q[3:7]).matrix()
         goal_R = pin.rpy.rpyToMatrix(*snap.goal_rpy)
+        moved = self._last_q is not None and float(np.max(np.abs(q - self._last_q))) > 1e-9
+        self._last_q = q
         with self.server.atomic():
             self.robot_view.update(q)
             self.base_frame.position = q[:3]
@@ -137,18 +150,28 @@ class TeleopApp:
                 self.prediction_frame.wxyz = wxyz_from_rotation(pin.Quaternion(snap.q_pred[3:7]).matrix())
             self.goal_frame.position = q[:3]
             self.goal_frame.wxyz = wxyz_from_rotation(goal_R)
-            if not self._gizmo_dragging:
-                if np.linalg.norm(self.gizmo.position - q[:3]) > 0.005:
-                    self.gizmo.position = q[:3]
-                if self._shown_goal_rpy is None or np.max(np.abs(snap.goal_rpy - self._shown_goal_rpy)) > 1e-9:
-                    self.gizmo.wxyz = wxyz_from_rotation(goal_R)
-                    self._shown_goal_rpy = snap.goal_rpy.copy()
-            if detail and snap.capsules is not None:
+            now = time.monotonic()
+            if detail and snap.capsules is not None and (now - self._capsules_at >= CAPSULE_PERIOD_S or not moved):
                 self.capsules.update(snap.capsules, snap.gains["d_s"], 0.15)
-            if not self.camera_layer.dragging:
-                self.camera_layer.show_goal(self.camera.to_pixels(snap.s_goal))
+                self._capsules_at = now
+        for cid, scene in self.client_scenes(with_ids=True):
+            scene.show(q[:3], goal_R, snap.operator == str(cid))
+        self.drive.published(moved)
+        with self._panels_lock:
+            panels = list(self.panels.values())
+        for panel in panels:
+            panel.latency_ms = self.drive.latency_ms
+            panel.image_goal = self.camera_layer.reachable
         if not np.array_equal(snap.board, self._board_corners()):
             self.board.vertices = snap.board.astype(np.float32)
+
+    def client_scenes(self, with_ids: bool = False) -> list:
+        with self._panels_lock:
+            items = list(self.scenes.items())
+        return items if with_ids else [scene for _, scene in items]
+
+    def center_of_mass(self, q: np.ndarray) -> np.ndarray:
+        return pin.centerOfMass(self.robot.model, self._com_data, q).copy()
 
     def _rendered_frame(self, snap: Snapshot):
         """The simulator's last camera frame (decoded once per frame), or None when features are projected."""
@@ -188,7 +211,6 @@ class TeleopApp:
                     panels = list(self.panels.items())
                 if snap is not None and now >= next_status:
                     for cid, panel in panels:
-                        panel.expire_edits()
                         panel.sync(snap, str(cid), self.capsules.visible)
                         panel.show_status(snap)
                     next_status = now + status_dt
@@ -201,9 +223,47 @@ class TeleopApp:
                 print(f"orbit-teleop: publisher: {type(e).__name__}: {e}", flush=True)
                 time.sleep(0.5)
             if not self.loop.alive:
-                print("orbit-teleop: the loop process has exited", flush=True)
-                self._closed.set()
+                self._loop_died()
+                return
+            if snap is not None and snap.recording_error != self._recording_error:
+                self._recording_error = snap.recording_error
+                if snap.recording_error:
+                    self._notify_all("Recording failed", snap.recording_error)
             time.sleep(max(0.0, publish_dt - (time.perf_counter() - t0)))
+
+    def _notify_all(self, title: str, body: str) -> None:
+        with self._panels_lock:
+            panels = list(self.panels.values())
+        for panel in panels:
+            panel.notify(title, body)
+
+    def _loop_died(self) -> None:
+        """The loop process is gone (killed, crashed): every browser is told at once; the open recording is closed
+        by its recorder (it sees its parent gone), which is waited for; then the app stops with status 3."""
+        if self._closed.is_set():
+            return
+        self.fault = self.loop.death()
+        last = self.loop.latest()
+        with self._panels_lock:
+            panels = list(self.panels.values())
+        for panel in panels:
+            panel.show_fault("The robot's loop stopped", f"{self.fault}. The robot is not driven any more; the "
+                                                         "server stops: restart it.")
+        print(f"orbit-teleop: error: {self.fault}", file=sys.stderr, flush=True)
+        path = last.recording if last is not None else ""
+        if path:
+            deadline = time.monotonic() + 5.0
+            closed = None
+            while closed is None and time.monotonic() < deadline:
+                closed = next((f for f in self.loop.finished_recordings() if f[0] == path), None)
+                time.sleep(0.05)
+            note = (f"the recording {path} was closed with its index ({closed[2]})" if closed is not None and closed[1]
+                    else f"the recording {path} was not closed: `orbit-teleop recover {path}` rewrites it")
+            print(f"orbit-teleop: {note}", file=sys.stderr, flush=True)
+            self.fault += f"; {note}"
+        self.exit_status = EXIT_LOOP_DIED
+        time.sleep(1.0)  # the browsers receive the notification before the server goes
+        self._closed.set()
 
     def _dispatch_replies(self) -> None:
         for reply in self.loop.replies():
@@ -212,23 +272,34 @@ class TeleopApp:
             with self._panels_lock:
                 panel = self.panels.get(int(reply.sender)) if reply.sender.isdigit() else None
             if panel is not None:
-                panel.notify("Refused", reply.message)
-                panel.force_sync = True
+                panel.refused(reply.message)
 
     # --- clients ---------------------------------------------------------------------------------------------
     def _connect(self, client: viser.ClientHandle) -> None:
         place_viewer(client)
-        panel = ClientPanel(client, self.send, self.presets, 4, self.camera, self.capsules.set_visible)
+        self.drive.connected(client.client_id)
+        scene = ClientScene(client, self.camera, self.drive.gizmo, self.drive.marker)
+        snap = self.loop.latest()
+        if snap is not None:  # paused, no new snapshot may come to place its gizmo
+            scene.show(snap.q[:3], pin.rpy.rpyToMatrix(*snap.goal_rpy), snap.operator == str(client.client_id))
+        self.camera_layer.show_new(scene)
+        panel = ClientPanel(client, self.send, self.presets, 4, self.camera, self.capsules.set_visible,
+                            hand_over=self.drive.hand_over)
         with self._panels_lock:
             self.panels[client.client_id] = panel
+            self.scenes[client.client_id] = scene
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._panels_lock:
             self.panels.pop(client.client_id, None)
-        self.loop.send(cmd.ClientGone(), sender=str(client.client_id))
+            self.scenes.pop(client.client_id, None)
+        self.drive.forget(client.client_id)
+        if self.loop.alive and not self._closed.is_set():
+            self.loop.send(cmd.ClientGone(), sender=str(client.client_id))
 
     def send(self, command, client: viser.ClientHandle) -> None:
         self.commands_received.append((time.time(), command))
+        self.drive.sent(command, client.client_id, self.loop.latest())
         if isinstance(command, cmd.StopRecording):
             self._download_to = client.client_id
         self.loop.send(command, sender=str(client.client_id))
@@ -252,54 +323,24 @@ class TeleopApp:
             panel.notify("Recording saved", f"{path} ({message}, {len(content) / 1e6:.1f} MB): downloading", False)
             panel.client.send_file_download(Path(path).name, content, save_immediately=True)
 
-    def _may_drive(self, client_id: int, phase: str, what: str) -> bool:
-        """Scene handles are shared by every browser: a watcher's drag is refused here (once per drag), before
-        it becomes a stream of commands."""
-        snap = self.loop.latest()
-        mine = snap is not None and snap.operator == str(client_id)
-        if not mine and phase == "start":
-            self._notify(client_id, "Read-only", "take control to move the " + what if not snap.operator
-                         else "another browser holds control")
-        return mine
-
-    def _notify(self, client_id: int, title: str, body: str) -> None:
+    def notify_client(self, client_id: int, title: str, body: str) -> None:
         with self._panels_lock:
             panel = self.panels.get(client_id)
         if panel is not None:
             panel.notify(title, body)
 
-    def _gizmo_moved(self, event) -> None:
-        if event.client is None:
-            return
-        if not self._may_drive(event.client_id, event.phase, "target orientation"):
-            if event.phase == "end":
-                self._shown_goal_rpy = None  # the gizmo snaps back to the loop's goal
-            return
-        self._gizmo_dragging = event.phase != "end"
-        R = rotation_from_wxyz(self.gizmo.wxyz)
-        self.send(cmd.SetOrientationTarget(tuple(pin.rpy.matrixToRpy(R))), event.client)
-        if event.phase == "end":
-            self._shown_goal_rpy = None  # snap the gizmo to the loop's goal (it may have been refused)
-
-    def _markers_moved(self, client_id: int, goal_px: np.ndarray, phase: str) -> bool:
-        """Returns whether the drag is accepted (the camera layer then keeps following it)."""
-        client = self.server.get_clients().get(client_id)
-        if client is None or not self._may_drive(client_id, phase, "desired image points"):
-            return False
-        snap = self.loop.latest()
-        if snap.mode != "visual_servoing":
-            if phase == "start":
-                self._notify(client_id, "Not in visual servoing", "switch Mode to Visual servoing to move the "
-                                                                  "desired image points")
-            return False
-        self.camera_layer.show_goal(goal_px)
-        self.send(cmd.SetFeatureTarget(self.camera.from_pixels(goal_px)), client)
-        return True
+    def show_goal_px(self, client_id: int, goal_px: np.ndarray) -> None:
+        """A drag in progress: that browser's markers follow it before the loop has the goal."""
+        with self._panels_lock:
+            scene = self.scenes.get(client_id)
+        if scene is not None:
+            scene.camera.show_goal(goal_px)
 
     # --- lifetime --------------------------------------------------------------------------------------------
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        """The address to open (with the token, when this app needs one)."""
+        return (self.access or Access(None)).url(self.host, self.port)
 
     def first_motion_after(self, t_wall: float) -> float | None:
         """Wall time of the first published frame after `t_wall` in which the robot moved."""
@@ -319,3 +360,10 @@ class TeleopApp:
         if hasattr(self, "server"):
             self.server.stop()
         self.loop.close()
+        for path, ok, message in self.loop.finished_recordings():  # the files the stop closed, said where it ends
+            print(f"orbit-teleop: {'recording saved' if ok else 'recording'}: {path} ({message})", file=sys.stderr,
+                  flush=True)
+
+    def release(self) -> None:
+        """A forced stop (the processes already killed): the shared memory and queues go, nothing else."""
+        self.loop.release()

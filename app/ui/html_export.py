@@ -4,7 +4,8 @@ offline player from `static/replay/`.
 `replay.html` is standalone: the player, the recording (base64) and `embed.js`, which hands the recording to
 the player in place of a fetch, so it opens from `file://` and plays offline. `recording.viser` and `index.html`
 (the bare player) are there too, for serving a long recording instead of embedding it. The scene grows by ~0.5 MB
-per second at 30 Hz, so frames are taken at `rate_hz` over [`start_s`, `end_s`].
+per second at 30 Hz, so frames are taken at `rate_hz` over [`start_s`, `end_s`], within the recorded steps (a
+recording started mid-session begins at its first step's time, not at 0: the replay loops over what was recorded).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 import viser
 
+from app.config.paths import STATIC_DIR
 from app.model.capsules import CapsuleSet
 from app.model.frames import wxyz_from_rotation
 from app.model.robot_model import RobotModel
@@ -27,7 +29,7 @@ from app.ui.capsule_view import CapsuleLayer
 from app.ui.robot_view import RobotView
 from app.ui.world_view import VIEWER_POSITION, add_goal_frame, add_world, free_port
 
-PLAYER_DIR = Path(__file__).resolve().parents[2] / "static" / "replay"
+PLAYER_DIR = STATIC_DIR / "replay"
 PLAYER = PLAYER_DIR / "viser_player.html"
 EMBED_SCRIPT = PLAYER_DIR / "embed.js"
 
@@ -38,6 +40,7 @@ def write_html_replay(rec: Recording, out: Path, rate_hz: float = 15.0, start_s:
         if not asset.is_file():
             raise RuntimeError(f"the 3D replay player is incomplete: {asset} is missing (see static/replay/README.md)")
     t = np.array([s.t for s in rec.steps])
+    start_s = max(start_s, float(t[0]))
     end_s = float(t[-1]) if end_s is None else min(end_s, float(t[-1]))
     if not 0 < rate_hz <= 100 or start_s >= end_s:
         raise ValueError(f"need 0 < rate <= 100 Hz and start < end (got {rate_hz}, {start_s}, {end_s})")
@@ -98,3 +101,22 @@ def standalone_page(player_html: str, recording: bytes) -> str:
                 f'{base64.b64encode(recording).decode("ascii")}</script>'
                 f'<script>{EMBED_SCRIPT.read_text(encoding="utf-8")}</script>')
     return player_html.replace("<head>", "<head>" + embedded, 1)
+
+
+def html_window(html: bool, rate_hz, from_s, to_s, end_s: float) -> tuple[float, float, float]:
+    """The 3D replay's rate and time range, checked before anything is written; each error names its option."""
+    from app.config.errors import ConfigError
+    from app.config.fields import check_float
+
+    given = [name for name, value in (("--html-rate", rate_hz), ("--html-from", from_s), ("--html-to", to_s))
+             if value is not None]
+    if given and not html:
+        raise ConfigError(given[0], "only with --html (the 3D replay)")
+    rate = check_float("--html-rate", 15.0 if rate_hz is None else rate_hz, positive=True, maximum=100.0)
+    start = check_float("--html-from", 0.0 if from_s is None else from_s, minimum=0.0)
+    if start >= end_s:
+        raise ConfigError("--html-from", f"{start:g} s is not before the end of the recording ({end_s:g} s)")
+    end = end_s if to_s is None else check_float("--html-to", to_s)
+    if end <= start:
+        raise ConfigError("--html-to", f"{end:g} s must be after --html-from ({start:g} s)")
+    return rate, start, min(end, end_s)

@@ -1,8 +1,12 @@
 """One browser's control panel. viser's `server.gui` is shared by every client, so each client gets its own
 handles: the operator's are live, a watcher's are disabled (read-only) and only show the state.
 
-Every input turns into a command for the loop; nothing here decides what the robot does. A value the loop
-refuses comes back as a notification, and the input snaps back to the loop's last valid value."""
+Laid out for driving in a 900 px tall window: a one-line banner (run state, a stall or limit, the recording), who
+holds control, Stop, the run buttons, and the targets beside them; then the status, the settings and the plots.
+Every input turns into a command for the loop; nothing here decides what the robot does. A typed target commits
+when the operator presses Enter or leaves the field (viser forms, `app.ui.page_script`), never a prefix of what is
+being typed; a value that is not a number, or that the loop refuses, leaves the last committed target, with one
+notification naming it, and the fields show that target again."""
 
 from __future__ import annotations
 
@@ -14,199 +18,267 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from app.config.paths import ROOT
 from app.server import commands as cmd
-from app.server.session import CONTROLLER_LABELS, MODE_LABELS
 from app.server.snapshot import Snapshot
-from app.sim.factory import FEATURE_LABELS, SIMULATION_LABELS
+from app.ui import status as st
+from app.ui.labels import CONTROLLER_LABELS, FEATURE_LABELS, MODE_LABELS, SIMULATION_LABELS
+from app.ui.page_script import page_script_html
 
-EDIT_GRACE_S = 1.0  # a half-typed number ("-", "1e") may wait this long; a field being typed is not overwritten
-NUMBER_PREFIX = re.compile(r"^[+-]?(\d+\.?\d*|\.\d*)?([eE][+-]?\d*)?$")
-STATUS_FIELDS = ("Run state", "Recording", "Orientation error (deg)", "Feature error", "Momentum |h|",
-                 "Min distance (mm)", "QP status", "Strokes", "Camera", "Dynamic vs prediction (deg)", "Step time (ms)",
-                 "Real-time factor", "Loop period p99 (ms)", "Simulation time (s)")
-PLOTS = (("feature_error", "Feature error |s - s_d|"), ("orientation_error_deg", "Orientation error (deg)"),
-         ("momentum", "Momentum |h|"), ("min_distance_mm", "Min capsule distance (mm)"),
-         ("prediction_gap_deg", "Dynamic vs kinematic base (deg)"))
+EDIT_GRACE_S = 1.0  # a field typed in this recently is not overwritten by a target set elsewhere
+PLOT_PERIOD_S = 0.25  # plots redraw at most this often: each redraw costs a software-rendering page a frame
+HELP = ROOT / "docs" / "ui.md"
+RUN_BUTTONS = (("Start", cmd.Start, "run: step the controller on simulation time toward the targets"),
+               ("Pause", cmd.Pause, "freeze simulation time where it is"),
+               ("Step", cmd.Step, "one control step (while paused)"),
+               ("Reset", cmd.Reset, "back to the start pose q_d, at rest, paused"))
 
 
 def _inverse(labels: dict[str, str]) -> dict[str, str]:
     return {v: k for k, v in labels.items()}
 
 
+def _by_user(fn: Callable[[object], object]):
+    """A viser callback for what a person did in the browser (the server setting a value fires the same callback).
+    It runs on viser's event loop, in the order the browser sent its messages (plain callbacks run on a thread
+    pool, out of order): a target typed and then Start arrive in that order."""
+
+    async def callback(event) -> None:
+        if event.client is not None:
+            fn(event)
+
+    return callback
+
+
+def help_markdown(path=HELP) -> str:
+    """docs/ui.md for the help window: links to other pages become their names (they are not served here)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        return f"The help ({path}) cannot be read: {e.strerror or e}."
+    return re.sub(r"\[([^\]]+)\]\((?!https?:)[^)]*\)", r"\1", text)
+
+
+class Group:
+    """Fields that commit together (a viser form): Enter in one, or leaving it (the page script), commits them."""
+
+    def __init__(self, panel: ClientPanel, handles, digits: int, command: Callable[[list[float]], object]):
+        self.panel, self.handles, self.digits, self.command = panel, list(handles), digits, command
+        self.committed: list[float] | None = None  # what the loop holds
+        self.written: list[str] = []  # what the fields were last set to
+        self.submitted: list[str] = []  # what they held when last committed
+        self.typed_at = -1e9
+        for h in self.handles:
+            h.on_update(_by_user(self._typed))
+
+    def _typed(self, event) -> None:
+        self.typed_at = time.monotonic()
+
+    def pending(self) -> bool:
+        """Typed but not committed (the fields differ from what they were last set to)."""
+        typed = [str(h.value) for h in self.handles]
+        return bool(self.written) and typed != self.written and typed != self.submitted
+
+    def submit(self, event) -> None:
+        self.submitted = [str(h.value) for h in self.handles]
+        values = []
+        for h in self.handles:
+            try:
+                value = float(str(h.value).strip())
+            except ValueError:
+                value = float("nan")
+            if not np.isfinite(value):
+                self.panel.refused(f"{h.label}: {h.value!r} is not a finite number")
+                return
+            values.append(value)
+        if self.committed is not None and np.allclose(values, self.committed, rtol=0.0, atol=0.5 * 10 ** -self.digits):
+            self.show(self.committed, force=True)  # normalise what was typed ("30.0" -> "30")
+            return
+        self.panel.send(self.command(values), self.panel.client)
+
+    def show(self, values, force: bool = False) -> None:
+        """The loop's values in the fields: when they change (unless typed into just now), or when forced."""
+        values = [float(v) for v in values]
+        changed = self.committed is None or not np.allclose(values, self.committed, rtol=0.0, atol=1e-9)
+        self.committed = values
+        typing = time.monotonic() - self.typed_at < EDIT_GRACE_S
+        if force or (changed and not typing) or not self.written:
+            self.written = [_text(v, self.digits) for v in values]
+            for h, text in zip(self.handles, self.written, strict=True):
+                h.value = text
+
+
 class ClientPanel:
     def __init__(self, client: viser.ClientHandle, send: Callable[[object, viser.ClientHandle], None],
-                 presets: dict[str, str], n_points: int, camera, on_capsules: Callable[[bool], None]):
+                 presets: dict[str, str], n_points: int, camera, on_capsules: Callable[[bool], None],
+                 hand_over: Callable[[Snapshot, str], None] | None = None):
         self.client = client
         self.send = send
         self.camera = camera
-        self._shown_goal_rpy: np.ndarray | None = None
-        self._shown_goal_px: np.ndarray | None = None
-        self._shown_gains: dict[str, float] = {}
-        self._shown_speed: float | None = None
-        self._shown_choice: tuple[str, ...] | None = None
-        self._edited_at: dict[str, float] = {}
-        self._incomplete: dict[str, tuple[float, object]] = {}
+        self.hand_over = hand_over  # the app hands control to this browser once the operator has been idle
+        self.fault = ""
         self.force_sync = True
+        self._shown: dict[str, str] = {}
+        self._shown_choice: tuple[str, ...] | None = None
+        self._stopped = ""
+        self._read_only: bool | None = None
+        self._modal = None
+        self._asked = ""
+        self._last_plot = 0.0
+        self.latency_ms: float | None = None
+        self.image_goal = "-"
         gui = client.gui
+        self.banner = gui.add_html(st.banner_html(_blank()))
         self.control_state = gui.add_markdown("**Orbit Teleop**")
-        self.take = gui.add_button("Take control", icon=viser.Icon.HAND_GRAB)
-        self.release = gui.add_button("Release control", visible=False)
-        self.take.on_click(lambda e: self._user(e) and send(cmd.TakeControl(), client))
-        self.release.on_click(lambda e: self._user(e) and send(cmd.ReleaseControl(), client))
-
-        self.buttons = {}
-        for label, command in (("Start", cmd.Start), ("Pause", cmd.Pause), ("Stop", cmd.Stop), ("Reset", cmd.Reset),
-                               ("Step", cmd.Step)):
-            b = gui.add_button(label, color="red" if label == "Stop" else None)
-            b.on_click(self._clicked(command))
+        self.take = gui.add_button("Take control", icon=viser.Icon.HAND_GRAB,
+                                   hint="drive the robot (when another browser holds control: ask it)")
+        self.release = gui.add_button("Release control", visible=False,
+                                      hint="let go: the robot comes to rest and waits")
+        self.take.on_click(_by_user(lambda e: self._take()))
+        self.release.on_click(_by_user(lambda e: send(cmd.ReleaseControl(), client)))
+        self.stop = gui.add_button("Stop", color="red", icon=viser.Icon.PLAYER_STOP,
+                                   hint="Escape key, anywhere on the page: brake to rest within the joint limits, "
+                                        "then wait; the targets become where the robot came to rest")
+        self.stop.on_click(self._clicked(cmd.Stop))
+        self.buttons = {"Stop": self.stop}
+        for label, command, hint in RUN_BUTTONS:
+            b = gui.add_button(label, hint=hint)
+            b.on_click(self._clicked(command, commit=label in ("Start", "Step")))
             self.buttons[label] = b
-        self.record = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD)
-        self.stop_record = gui.add_button("Stop recording", color="red", visible=False)
+        self.stop_key = gui.add_command("Stop the robot", description="brake to rest (the Stop button)",
+                                        hotkey="escape", icon=viser.Icon.PLAYER_STOP)
+        self.stop_key.on_trigger(_by_user(lambda e: self._may_drive() and send(cmd.Stop(), client)))
+        self.mode = gui.add_dropdown("Mode", tuple(MODE_LABELS.values()), initial_value=MODE_LABELS["base_orientation"],
+                                     hint="what the robot servos to: its base orientation, the image points, or "
+                                          "large turns by limb strokes")
+        self.mode.on_update(_by_user(lambda e: send(cmd.SetMode(_inverse(MODE_LABELS)[self.mode.value]), client)))
+        with gui.add_form("Target orientation (world)") as form:
+            rpy = [gui.add_text(f"Target {a} (deg)", "0", hint=f"world {a} of the base the robot turns to; Enter or "
+                                "leaving the field sets it") for a in ("roll", "pitch", "yaw")]
+            self.hint = gui.add_markdown("")
+        self.rpy = Group(self, rpy, 4, lambda v: cmd.SetOrientationTarget(tuple(np.radians(v))))
+        form.on_submit(_by_user(self.rpy.submit))
+        with gui.add_form("Target image points (px)", expand_by_default=False) as form:
+            points = [gui.add_text(f"Point {k + 1} {c} (px)", "0", hint="desired image point, pixels from the top-left")
+                      for k in range(n_points) for c in ("u", "v")]
+        self.points = Group(self, points, 2, lambda v: cmd.SetFeatureTarget(
+            self.camera.from_pixels(np.reshape(v, (-1, 2)))))
+        form.on_submit(_by_user(self.points.submit))
+        self.record = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD,
+                                     hint="record the session from now on (the browser downloads the file at the end)")
+        self.stop_record = gui.add_button("Stop recording", color="red", visible=False,
+                                          hint="close the file (with its index) and download it")
         self.record.on_click(self._clicked(cmd.StartRecording))
         self.stop_record.on_click(self._clicked(cmd.StopRecording))
-        self.mode = gui.add_dropdown("Mode", tuple(MODE_LABELS.values()), initial_value=MODE_LABELS["base_orientation"])
-        self.mode.on_update(lambda e: self._user(e) and send(cmd.SetMode(_inverse(MODE_LABELS)[self.mode.value]),
-                                                              client))
-        self.controller = gui.add_dropdown("Controller", tuple(CONTROLLER_LABELS.values()),
-                                           initial_value=CONTROLLER_LABELS["hierarchy"])
-        self.controller.on_update(lambda e: self._user(e) and send(
-            cmd.SetController(_inverse(CONTROLLER_LABELS)[self.controller.value]), client))
-        self.simulation = gui.add_dropdown("Simulation", tuple(SIMULATION_LABELS.values()),
-                                           initial_value=SIMULATION_LABELS["kinematic"])
-        self.simulation.on_update(lambda e: self._user(e) and send(
-            cmd.SetSimulation(_inverse(SIMULATION_LABELS)[self.simulation.value]), client))
-        self.feature_source = gui.add_dropdown("Features", tuple(FEATURE_LABELS.values()),
-                                               initial_value=FEATURE_LABELS["projected"])
-        self.feature_source.on_update(lambda e: self._user(e) and send(
-            cmd.SetFeatureSource(_inverse(FEATURE_LABELS)[self.feature_source.value]), client))
 
         with gui.add_folder("Status"):
-            self.status = {name: gui.add_text(name, "", disabled=True) for name in STATUS_FIELDS}
-            self.stall = gui.add_markdown("")
-        with gui.add_folder("Target orientation (world)"):
-            self.rpy = [gui.add_text(f"Target {a} (deg)", "0") for a in ("roll", "pitch", "yaw")]
-        for h in self.rpy:
-            h.on_update(self._rpy_changed)
-        with gui.add_folder("Target image points (px)", expand_by_default=False):
-            self.points = [(gui.add_text(f"Point {k + 1} u (px)", "0"), gui.add_text(f"Point {k + 1} v (px)", "0"))
-                           for k in range(n_points)]
-        for u, v in self.points:
-            u.on_update(self._points_changed)
-            v.on_update(self._points_changed)
-        with gui.add_folder("Gains", expand_by_default=False):
-            self.gains = {"lambda": gui.add_text("lambda", "1"), "k_posture": gui.add_text("k_posture", "1"),
-                          "d_s": gui.add_text("d_s (m)", "0.03")}
-            self.speed = gui.add_text("Speed (x real time)", "1")
-        for key, h in self.gains.items():
-            h.on_update(self._gain_changed(key))
-        self.speed.on_update(self._speed_changed)
-        with gui.add_folder("Scenario presets", expand_by_default=False):
+            self.status = {name: gui.add_text(name, "", disabled=True, hint=hint, multiline=name in st.MULTILINE)
+                           for name, hint in st.STATUS_FIELDS}
+        with gui.add_folder("Settings", expand_by_default=False):
+            self.controller = gui.add_dropdown("Controller", tuple(CONTROLLER_LABELS.values()),
+                                               initial_value=CONTROLLER_LABELS["hierarchy"],
+                                               hint="the paper's strict hierarchy, or the PlaCo baseline (at rest)")
+            self.controller.on_update(_by_user(lambda e: send(
+                cmd.SetController(_inverse(CONTROLLER_LABELS)[self.controller.value]), client)))
+            self.simulation = gui.add_dropdown("Simulation", tuple(SIMULATION_LABELS.values()),
+                                               initial_value=SIMULATION_LABELS["kinematic"],
+                                               hint="kinematic, or zero-gravity MuJoCo dynamics (at rest)")
+            self.simulation.on_update(_by_user(lambda e: send(
+                cmd.SetSimulation(_inverse(SIMULATION_LABELS)[self.simulation.value]), client)))
+            self.feature_source = gui.add_dropdown("Features", tuple(FEATURE_LABELS.values()),
+                                                   initial_value=FEATURE_LABELS["projected"],
+                                                   hint="image points projected from the model, or found in the "
+                                                        "rendered camera image")
+            self.feature_source.on_update(_by_user(lambda e: send(
+                cmd.SetFeatureSource(_inverse(FEATURE_LABELS)[self.feature_source.value]), client)))
+            self.show_capsules = gui.add_checkbox("Show capsules", True, hint="the collision capsules, coloured by "
+                                                                              "distance (the scene is shared)")
+            self.show_capsules.on_update(_by_user(lambda e: on_capsules(self.show_capsules.value)))
+            with gui.add_form("Gains") as form:
+                gains = [gui.add_text("lambda (1/s)", "1", hint="servoing gain"),
+                         gui.add_text("k_posture (1/s)", "1", hint="posture gain (level 2)"),
+                         gui.add_text("d_s (m)", "0.03", hint="the capsules' safety distance")]
+            self.gains = Group(self, gains, 6, lambda v: cmd.SetGains(lambda_=v[0], k_posture=v[1], d_s=v[2]))
+            form.on_submit(_by_user(self.gains.submit))
+            with gui.add_form(None) as form:
+                self.speed_field = gui.add_text("Speed (x real time)", "1", hint="simulation time per wall-clock time")
+            self.speed = Group(self, [self.speed_field], 3, lambda v: cmd.SetSpeed(v[0]))
+            form.on_submit(_by_user(self.speed.submit))
+            with gui.add_form(None) as form:
+                idle = gui.add_text("Control idle (s)", "60", hint="a browser that asks for control gets it once the "
+                                                                 "operator has been idle this long")
+            self.idle = Group(self, [idle], 1, lambda v: cmd.SetControlIdle(v[0]))
+            form.on_submit(_by_user(self.idle.submit))
             names = tuple(presets) or ("(none)",)
-            self.preset = gui.add_dropdown("Scenario", names, initial_value=names[0])
-            self.load = gui.add_button("Load scenario")
-        self.load.on_click(lambda e: self._user(e) and self.preset.value in presets and send(
-            cmd.LoadScenario(presets[self.preset.value]), client))
-        self.show_capsules = gui.add_checkbox("Show capsules", True)
-        self.show_capsules.on_update(lambda e: self._user(e) and on_capsules(self.show_capsules.value))
-
+            self.preset = gui.add_dropdown("Scenario", names, initial_value=names[0], hint="a scenario file: its mode, "
+                                           "targets and settings, paused at q_d")
+            self.load = gui.add_button("Load scenario", hint="load the scenario chosen above: paused at q_d")
+        self.load.on_click(_by_user(lambda e: self.preset.value in presets and send(
+            cmd.LoadScenario(presets[self.preset.value]), client)))
         with gui.add_folder("Plots"):
-            self.plots = {}
-            for key, title in PLOTS:
-                self.plots[key] = gui.add_uplot(
-                    (np.zeros(1), np.zeros(1)), (uplot.Series(label="t (s)"), uplot.Series(label=title, stroke="red")),
-                    title=title, scales={"x": uplot.Scale(time=False), "y": uplot.Scale(auto=True)}, aspect=2.0)
+            self.plots = {plot.key: gui.add_uplot(
+                (np.zeros(2), np.zeros(2), np.ones(2)),
+                (uplot.Series(label="t (s)"), uplot.Series(label=plot.title, stroke="red"),
+                 uplot.Series(label="", stroke="rgba(0,0,0,0)", width=0, points={"show": False})),
+                title=plot.title, scales={"x": uplot.Scale(time=False), "y": uplot.Scale(auto=True)},
+                legend={"show": False}, aspect=2.0, visible=st.plot_visible(plot.key, None))
+                for plot in st.PLOTS}
+        self.help = gui.add_button("Help (docs/ui.md)", icon=viser.Icon.HELP,
+                                   hint="how to drive the robot: this app's page of the documentation")
+        self.help.on_click(_by_user(lambda e: self._show_help()))
+        gui.add_command("Help: the browser app", description="docs/ui.md, in a window",
+                        icon=viser.Icon.HELP).on_trigger(_by_user(lambda e: self._show_help()))
+        self.script = gui.add_html(page_script_html())
+        self.groups = (self.rpy, self.points, self.gains, self.speed, self.idle)
         self.inputs = [*self.buttons.values(), self.record, self.stop_record, self.mode, self.controller,
-                       self.simulation, self.feature_source, *self.rpy,
-                       *[h for pair in self.points for h in pair], *self.gains.values(), self.speed, self.preset,
-                       self.load, self.show_capsules]  # the scene is shared: only the operator hides the capsules
-        self._read_only: bool | None = None
+                       self.simulation, self.feature_source, *rpy, *points, *gains, self.speed_field, idle,
+                       self.preset, self.load, self.show_capsules]  # the scene is shared: only the operator hides it
 
     # --- events -> commands ----------------------------------------------------------------------------------
-    @staticmethod
-    def _user(event) -> bool:
-        """Only what a person did in the browser is sent (the server setting a value fires the same callback)."""
-        return event.client is not None
+    def _may_drive(self) -> bool:
+        return not self._read_only and not self.fault
 
-    def _clicked(self, command):
-        def callback(event) -> None:
-            if self._user(event):
-                self.send(command(), self.client)
-        return callback
+    def _clicked(self, command, commit: bool = False):
+        """A button; with `commit`, a field typed into is committed first. Clicking the button took the focus from
+        the field, which commits it, but viser's client keeps one message in its 50 ms send throttle: an Enter and
+        a click within 50 ms of a keystroke lose the Enter's commit. Stop never commits (it drops what was typed)."""
 
-    def _parse(self, group: str, handles) -> list[float] | None:
-        """The typed numbers, or None. A field that cannot become a number is refused at once (notification,
-        the last valid value back); one that still may ("-", "1e") waits `EDIT_GRACE_S` for the rest."""
-        now = time.monotonic()
-        self._edited_at[group] = now
-        values = []
-        for h in handles:
-            text = str(h.value).strip()
-            try:
-                value = float(text)
-            except ValueError:
-                value = None
-            if value is not None and np.isfinite(value):
-                values.append(value)
-                continue
-            if value is None and NUMBER_PREFIX.match(text):
-                self._incomplete[group] = (now, h)
-                return None
-            self._refuse(h)
-            return None
-        self._incomplete.pop(group, None)
-        return values
+        def clicked(event) -> None:
+            if commit:
+                for group in self.groups:
+                    if group.pending():
+                        group.submit(event)
+            self.send(command(), self.client)
 
-    def _refuse(self, h) -> None:
-        self.notify("Refused", f"{h.label}: {h.value!r} is not a finite number; the last valid value is kept")
+        return _by_user(clicked)
+
+    def _take(self) -> None:
+        self.send(cmd.RequestControl() if self.take.label == "Request control" else cmd.TakeControl(), self.client)
+
+    def refused(self, message: str) -> None:
+        """A value refused (here, or by the loop): one notification, and every field back to what the loop holds."""
+        self.notify("Refused", f"{message}; the last valid value is kept")
         self.force_sync = True
 
-    def expire_edits(self) -> None:
-        """Refuses fields left half-typed for longer than `EDIT_GRACE_S` (called by the publisher)."""
-        now = time.monotonic()
-        for group, (t, h) in list(self._incomplete.items()):
-            if now - t > EDIT_GRACE_S:
-                del self._incomplete[group]
-                self._refuse(h)
-
-    def _editing(self, group: str) -> bool:
-        return time.monotonic() - self._edited_at.get(group, -1e9) < EDIT_GRACE_S
-
-    def _rpy_changed(self, event) -> None:
-        if self._user(event) and (values := self._parse("rpy", self.rpy)) is not None:
-            self.send(cmd.SetOrientationTarget(tuple(np.radians(values))), self.client)
-
-    def _points_changed(self, event) -> None:
-        handles = [h for pair in self.points for h in pair]
-        if self._user(event) and (values := self._parse("points", handles)) is not None:
-            self.send(cmd.SetFeatureTarget(self.camera.from_pixels(np.reshape(values, (-1, 2)))), self.client)
-
-    def _gain_changed(self, key: str):
-        def callback(event) -> None:
-            if self._user(event) and (values := self._parse(key, [self.gains[key]])) is not None:
-                name = {"lambda": "lambda_", "k_posture": "k_posture", "d_s": "d_s"}[key]
-                self.send(cmd.SetGains(**{name: values[0]}), self.client)
-        return callback
-
-    def _speed_changed(self, event) -> None:
-        if self._user(event) and (values := self._parse("speed", [self.speed])) is not None:
-            self.send(cmd.SetSpeed(values[0]), self.client)
+    def _show_help(self) -> None:
+        with self.client.gui.add_modal("Help: the browser app (docs/ui.md)") as modal:
+            self.client.gui.add_markdown(help_markdown())
+            self.client.gui.add_button("Close").on_click(lambda _: modal.close())
 
     # --- snapshot -> what this browser shows ------------------------------------------------------------------
     def sync(self, snap: Snapshot, my_id: str, capsules_visible: bool = True) -> None:
-        """Control state, inputs that changed elsewhere (or were refused), and the status fields."""
+        """Control state, inputs that changed elsewhere (or were refused)."""
         operator = snap.operator
-        read_only = operator != my_id
+        mine = operator == my_id
+        read_only = not mine or bool(self.fault)
         if read_only != self._read_only:
             for h in self.inputs:
                 h.disabled = read_only
+            self.stop_key.disabled = read_only
             self._read_only = read_only
-        self.take.visible = operator != my_id
-        self.take.disabled = bool(operator) and operator != my_id
-        self.release.visible = operator == my_id
-        self.control_state.content = ("**You are in control.**" if operator == my_id else
-                                      "**Read-only**: another browser holds control." if operator else
-                                      "**Nobody holds control**: press *Take control* to drive the robot.")
-        self.show_capsules.value = capsules_visible
+        self._sync_control(snap, my_id)
+        if self.show_capsules.value != capsules_visible:
+            self.show_capsules.value = capsules_visible
         self.record.visible = not snap.recording
         self.stop_record.visible = bool(snap.recording)
         # Set only when the loop's value changes (or a refusal asks): a choice the browser just made must not be
@@ -218,61 +290,100 @@ class ClientPanel:
             self.simulation.value = SIMULATION_LABELS[snap.sim]
             self.feature_source.value = FEATURE_LABELS[snap.feature_source]
             self._shown_choice = choice
-        goal_deg = np.degrees(snap.goal_rpy)
-        changed = self._shown_goal_rpy is None or np.max(np.abs(goal_deg - self._shown_goal_rpy)) > 1e-6
-        if self.force_sync or (changed and not self._editing("rpy")):
-            for h, value in zip(self.rpy, goal_deg, strict=True):
-                h.value = _text(value, 4)
-            self._shown_goal_rpy = goal_deg
-        goal_px = self.camera.to_pixels(snap.s_goal)
-        changed = self._shown_goal_px is None or np.max(np.abs(goal_px - self._shown_goal_px)) > 1e-6
-        if self.force_sync or (changed and not self._editing("points")):
-            for (u, v), p in zip(self.points, goal_px, strict=True):
-                u.value, v.value = _text(p[0], 2), _text(p[1], 2)
-            self._shown_goal_px = goal_px
-        if self.force_sync or snap.gains != self._shown_gains:
-            for key, h in self.gains.items():
-                if self.force_sync or not self._editing(key):
-                    h.value = _text(snap.gains[key], 6)
-            self._shown_gains = dict(snap.gains)
-        if self.force_sync or (self._shown_speed != snap.timing.speed and not self._editing("speed")):
-            self.speed.value = _text(snap.timing.speed, 3)
-            self._shown_speed = snap.timing.speed
+        force = self.force_sync or (bool(snap.stopped) and snap.stopped != self._stopped)  # a Stop: where it rests
+        self._stopped = snap.stopped
+        self.rpy.show(np.degrees(snap.goal_rpy), force)
+        self.points.show(self.camera.to_pixels(snap.s_goal).ravel(), force)
+        self.gains.show([snap.gains["lambda"], snap.gains["k_posture"], snap.gains["d_s"]], force)
+        self.speed.show([snap.timing.speed], force)
+        self.idle.show([snap.control_idle_s], force)
+        self.hint.content = ("Enter or leaving a field sets it. Or drag the coloured rings at the robot's base "
+                             "(the *target* frame shows the goal)." if mine and not self.fault else "")
         self.force_sync = False
 
+    def _sync_control(self, snap: Snapshot, my_id: str) -> None:
+        operator, asked = snap.operator, snap.control_request
+        mine = operator == my_id
+        self.take.visible = not mine
+        self.release.visible = mine
+        self.take.label = "Request control" if operator and not mine else "Take control"
+        self.take.disabled = bool(self.fault) or (bool(asked) and not mine)
+        self.control_state.content = (
+            "**You are in control.**" if mine else
+            "**Read-only**: asked the operator for control; it passes once the operator gives it, leaves, or is "
+            f"idle for {snap.control_idle_s:g} s." if asked == my_id else
+            "**Read-only**: another browser holds control (*Request control* asks for it)." if operator else
+            "**Nobody holds control**: press *Take control* to drive the robot.")
+        if asked == my_id and self.hand_over is not None:
+            self.hand_over(snap, my_id)
+        if self._asked == my_id and not asked and not mine:
+            self.notify("Control", "the operator kept control")
+        self._asked = asked
+        want_modal = mine and bool(asked) and not self.fault
+        if want_modal and self._modal is None:
+            with self.client.gui.add_modal("Another browser asks for control") as modal:
+                self.client.gui.add_markdown(f"Browser {asked} asks to drive the robot. Giving control brings the "
+                                             "robot to rest first. If you do not answer, control passes after "
+                                             f"{snap.control_idle_s:g} s without input from you.")
+                give = self.client.gui.add_button("Give control", color="red")
+                keep = self.client.gui.add_button("Keep control")
+            give.on_click(_by_user(lambda e: self.send(cmd.GrantControl(), self.client)))
+            keep.on_click(_by_user(lambda e: self.send(cmd.DenyControl(), self.client)))
+            self._modal = modal
+        elif not want_modal and self._modal is not None:
+            self._modal.close()
+            self._modal = None
+
     def show_status(self, snap: Snapshot) -> None:
-        active = ", ".join(snap.active[:4]) + (" ..." if len(snap.active) > 4 else "")
-        qp = f"relaxed: {', '.join(snap.relaxed)}" if snap.relaxed else snap.qp_status
-        qp += f"; binding: {active}" if active else ""
-        values = {
-            "Run state": snap.run_state + (f" ({snap.scenario})" if snap.scenario != "interactive" else ""),
-            "Recording": snap.recording or "off",
-            "Orientation error (deg)": f"{np.degrees(snap.orientation_error):.3f}",
-            "Feature error": f"{snap.feature_error:.2e}" if snap.mode == "visual_servoing" else "-",
-            "Momentum |h|": f"{snap.momentum_norm:.1e}",
-            "Min distance (mm)": f"{snap.min_distance * 1e3:.1f}" if np.isfinite(snap.min_distance) else "-",
-            "QP status": qp,
-            "Strokes": snap.strokes or "-",
-            "Camera": (snap.camera_message or "all 4 markers found") if snap.feature_source == "rendered"
-            else "projected (no image)",
-            "Dynamic vs prediction (deg)": f"{np.degrees(snap.prediction_gap):.4f}" if snap.sim == "dynamic" else "-",
-            "Step time (ms)": f"{snap.step_ms:.2f}",
-            "Real-time factor": f"{snap.timing.real_time_factor:.2f}" if snap.run_state != "paused" else "paused",
-            "Loop period p99 (ms)": f"{snap.timing.period_ms_p99:.2f}",
-            "Simulation time (s)": f"{snap.t:.2f}",
-        }
+        values = st.status_values(snap, self.image_goal, self.latency_ms, self.fault)
         for name, value in values.items():
-            self.status[name].value = value
-        self.stall.content = f"**{snap.stalled}**" if snap.stalled else ""
+            if self._shown.get(name) != value:
+                self.status[name].value = value
+                self._shown[name] = value
+        banner = st.banner_html(snap, self.fault)
+        if self._shown.get("banner") != banner:
+            self.banner.content = banner
+            self._shown["banner"] = banner
+        for plot in st.PLOTS:
+            self.plots[plot.key].visible = st.plot_visible(plot.key, snap)
 
     def show_plots(self, t: np.ndarray, series: dict[str, np.ndarray]) -> None:
-        if len(t) < 2:
+        now = time.monotonic()
+        if now - self._last_plot < PLOT_PERIOD_S:
             return
-        for key, handle in self.plots.items():
-            handle.data = (t, series[key])
+        self._last_plot = now
+        for plot in st.PLOTS:
+            handle = self.plots[plot.key]
+            data = st.plot_data(t, series[plot.key], plot) if handle.visible and len(t) else None
+            if data is not None:
+                handle.data = data
+
+    def show_fault(self, title: str, body: str) -> None:
+        """The robot is gone (the loop process died): a notification that stays, the banner and the run state say
+        so, and every control is disabled."""
+        self.fault = body
+        for h in (*self.inputs, self.take, self.release):
+            h.disabled = True
+        self.stop_key.disabled = True
+        self._read_only = True
+        self.client.add_notification(title, body, auto_close_seconds=None, with_close_button=True, color="red")
+        self.control_state.content = f"**{title}**: {body}"
+        self.banner.content = self._shown["banner"] = st.banner_html(_blank(), body)
+        self.status["Run state"].value = self._shown["Run state"] = st.run_state(_blank(), body)
 
     def notify(self, title: str, body: str, error: bool = True) -> None:
         self.client.add_notification(title, body, auto_close_seconds=6.0, color="red" if error else "blue")
+
+
+def _blank() -> Snapshot:
+    """A snapshot of nothing, for what is shown before the first one (and after the loop is gone)."""
+    z = np.zeros(0)
+    return Snapshot(t=0.0, steps=0, dt=0.0, run_state="paused", mode="base_orientation", controller="hierarchy",
+                    robot="", scenario="interactive", q=z, v=z, goal_rpy=np.zeros(3), target_rpy=np.zeros(3),
+                    orientation_error=0.0, s=z, s_visible=z, s_goal=z, s_cmd=z, feature_error=0.0,
+                    momentum_norm=0.0, momentum_residual=0.0, min_distance=float("inf"), qp_status="", relaxed=(),
+                    active=(), stalled="", step_ms=0.0, gains={}, message="", operator="", recording="",
+                    board=np.zeros((4, 3)))
 
 
 def _text(value: float, digits: int) -> str:

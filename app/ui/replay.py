@@ -1,6 +1,9 @@
 """`orbit-teleop replay FILE`: a recording played back in the browser, with play, pause, speed and a time
 slider, the same scene, status fields and plots as the live app. Nothing is re-computed but the display
-(poses and capsules from the recorded `q`); every watcher shares the one playback cursor."""
+(poses and capsules from the recorded `q`); every watcher shares the one playback cursor.
+
+The slider and Play span the recorded steps: a recording started mid-session begins at its first step's time
+(46.62 s, say), not at 0."""
 
 from __future__ import annotations
 
@@ -9,7 +12,6 @@ import time
 
 import numpy as np
 import pinocchio as pin
-import viser
 import viser.uplot as uplot
 
 from app.model.capsules import CapsuleSet
@@ -19,17 +21,20 @@ from app.record.export import time_series
 from app.record.mcap_file import Recording
 from app.server.snapshot import CapsuleView
 from app.sim.world import BoardWorld
+from app.ui.access import Access, start_viser
+from app.ui.camera_view import CameraPanel, render_view
 from app.ui.capsule_view import CapsuleLayer
-from app.ui.panel import PLOTS
 from app.ui.robot_view import RobotView
-from app.ui.world_view import add_feature_panel, add_goal_frame, add_world, place_viewer
+from app.ui.status import PLOTS, plot_data
+from app.ui.world_view import add_camera_frustum, add_goal_frame, add_world, place_viewer
 
-REPLAY_STATUS = ("Recorded time (s)", "Run state", "Orientation error (deg)", "Feature error", "Momentum |h|",
-                 "Min distance (mm)", "QP status", "Step time (ms)")
+REPLAY_STATUS = ("Recorded time (s)", "Run state", "Orientation error (deg)", "Feature error (normalized)",
+                 "Momentum |h| (kg m^2/s)", "Min distance (mm)", "QP status", "Step time (ms)")
 
 
 class ReplayApp:
-    def __init__(self, rec: Recording, host: str = "127.0.0.1", port: int = 8080, publish_hz: float = 30.0):
+    def __init__(self, rec: Recording, host: str = "127.0.0.1", port: int = 8080, publish_hz: float = 30.0,
+                 access: Access | None = None):
         if not rec.steps:
             raise ValueError("the recording holds no control steps")
         self.rec = rec
@@ -45,36 +50,43 @@ class ReplayApp:
                                 self.robot.q_d)
         self.series = time_series(rec)
         self.t = self.series["t"]
-        self.server = viser.ViserServer(host=host, port=port, label="Orbit Teleop replay", verbose=False)
+        self.access = access
+        self.server = start_viser(access, host=host, port=port, label="Orbit Teleop replay", verbose=False)
         self.port, self.host = self.server.get_port(), host
         add_world(self.server, self.world.corners)
         self.robot_view = RobotView(self.server, self.robot)
         self.goal_frame = add_goal_frame(self.server)
         self.capsule_layer = CapsuleLayer(self.server, self._capsules_at(0))
-        self.camera_layer = add_feature_panel(self.server, self.robot.camera, lambda *_: False,
-                                              title="head camera (recorded)")
-        self.server.on_client_connect(place_viewer)
+        self.frustum = add_camera_frustum(self.server, self.robot.camera)
+        self.views: dict[int, CameraPanel] = {}  # each browser's view of the recorded head camera
+        self._view = (None, None)  # the image and the desired points shown
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(lambda client: self.views.pop(client.client_id, None))
         gui = self.server.gui
         gui.add_markdown(f"**Replay** of a {rec.metadata.get('kind')} on {rec.metadata.get('robot')}: "
-                         f"{len(rec.steps)} steps, {self.t[-1]:.2f} s" + ("" if rec.complete else
-                                                                          f" — incomplete: {rec.problem}"))
+                         f"{len(rec.steps)} steps, {self.t[0]:.2f}-{self.t[-1]:.2f} s" + (
+                             "" if rec.complete else f" — incomplete: {rec.problem}"))
         self.play = gui.add_button("Play")
         self.pause = gui.add_button("Pause")
         self.speed = gui.add_number("Speed", 1.0, min=0.05, max=20.0, step=0.05)
-        self.slider = gui.add_slider("Time (s)", 0.0, float(self.t[-1]), float(max(self.t[-1] / 1000, 1e-3)), 0.0)
+        t0, t1 = float(self.t[0]), float(self.t[-1])
+        self.slider = gui.add_slider("Time (s)", t0, max(t1, t0 + 1e-3), float(max((t1 - t0) / 1000, 1e-3)), t0)
         with gui.add_folder("Status"):
             self.status = {name: gui.add_text(name, "", disabled=True) for name in REPLAY_STATUS}
         with gui.add_folder("Plots"):
-            self.plots = {key: gui.add_uplot(
-                (np.zeros(1), np.zeros(1)), (uplot.Series(label="t (s)"), uplot.Series(label=title, stroke="red")),
-                title=title, scales={"x": uplot.Scale(time=False), "y": uplot.Scale(auto=True)}, aspect=2.0)
-                for key, title in PLOTS}
+            self.plots = {plot.key: gui.add_uplot(
+                (np.zeros(2), np.zeros(2), np.ones(2)),
+                (uplot.Series(label="t (s)"), uplot.Series(label=plot.title, stroke="red"),
+                 uplot.Series(label="", stroke="rgba(0,0,0,0)", width=0, points={"show": False})),
+                title=plot.title, scales={"x": uplot.Scale(time=False), "y": uplot.Scale(auto=True)},
+                legend={"show": False}, aspect=2.0)
+                for plot in PLOTS}
         self._playing = False
-        self._cursor = 0.0
+        self._cursor = t0
         self._lock = threading.Lock()
         self.shown_index = -1
-        self.play.on_click(lambda _: self._set_playing(True))
-        self.pause.on_click(lambda _: self._set_playing(False))
+        self.play.on_click(lambda _: self.set_playing(True))
+        self.pause.on_click(lambda _: self.set_playing(False))
         self.slider.on_update(self._seek)
         self._closed = threading.Event()
         self._period = 1.0 / publish_hz
@@ -85,16 +97,16 @@ class ReplayApp:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        return (self.access or Access(None)).url(self.host, self.port)
 
     def _capsules_at(self, k: int) -> CapsuleView:
         return CapsuleView.at(self.capsules, self.robot.model, self._data, np.asarray(self.rec.steps[k].q),
                               self.d_activation)
 
-    def _set_playing(self, playing: bool) -> None:
+    def set_playing(self, playing: bool) -> None:
         with self._lock:
             if playing and self._cursor >= self.t[-1]:
-                self._cursor = 0.0
+                self._cursor = float(self.t[0])
             self._playing = playing
 
     def _seek(self, event) -> None:
@@ -106,6 +118,16 @@ class ReplayApp:
     def index_at(self, t: float) -> int:
         return int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 1))
 
+    def _connect(self, client) -> None:
+        place_viewer(client)
+        view = CameraPanel(client, self.robot.camera, None, "head camera (recorded)")
+        image, goal = self._view
+        if image is not None:
+            view.show(image)
+        if goal is not None:
+            view.show_goal(goal)
+        self.views[client.client_id] = view
+
     def _show(self, k: int) -> None:
         step = self.rec.steps[k]
         q = np.asarray(step.q, dtype=float)
@@ -115,16 +137,22 @@ class ReplayApp:
             if step.goal_rpy is not None:
                 self.goal_frame.wxyz = wxyz_from_rotation(pin.rpy.rpyToMatrix(*step.goal_rpy))
             self.capsule_layer.update(self._capsules_at(k), self.d_s, self.d_activation)
-            if step.s_goal is not None:
-                self.camera_layer.show_goal(self.robot.camera.to_pixels(np.asarray(step.s_goal)))
         s = np.asarray(step.s) if step.s is not None else self.world.features(q).s
         goal = np.asarray(step.s_goal) if step.s_goal is not None else None
-        self.camera_layer.update_view(self.robot_view.camera_pose(q), s, None, goal)
+        oMc = self.robot_view.camera_pose(q)
+        self.frustum.position, self.frustum.wxyz = oMc.translation, wxyz_from_rotation(oMc.rotation)
+        goal_px = self.robot.camera.to_pixels(goal) if goal is not None else None
+        self._view = (render_view(self.robot.camera, s, None, goal), goal_px)
+        for view in list(self.views.values()):
+            view.show(self._view[0])
+            if goal_px is not None:
+                view.show_goal(goal_px)
         values = {
             "Recorded time (s)": f"{step.t:.2f}", "Run state": step.run_state,
             "Orientation error (deg)": (f"{np.degrees(step.orientation_error):.3f}"
                                         if np.isfinite(step.orientation_error) else "-"),
-            "Feature error": f"{step.feature_error:.2e}", "Momentum |h|": f"{step.momentum_norm:.1e}",
+            "Feature error (normalized)": f"{step.feature_error:.2e}" if step.mode == "visual_servoing" else "-",
+            "Momentum |h| (kg m^2/s)": f"{step.momentum_norm:.1e}",
             "Min distance (mm)": f"{step.min_distance * 1e3:.1f}" if np.isfinite(step.min_distance) else "-",
             "QP status": step.qp_status + (f" (relaxed: {', '.join(step.relaxed)})" if step.relaxed else ""),
             "Step time (ms)": f"{step.step_ms:.2f}",
@@ -138,8 +166,11 @@ class ReplayApp:
         data = {"feature_error": ts["feature_error"], "orientation_error_deg": ts["orientation_error_deg"],
                 "momentum": ts["momentum_norm"], "min_distance_mm": ts["min_distance_mm"],
                 "prediction_gap_deg": ts["prediction_gap_deg"]}
-        for key, handle in self.plots.items():
-            handle.data = (self.t, np.where(np.isfinite(data[key]), data[key], np.nan))
+        for plot in PLOTS:
+            arrays = plot_data(self.t, data[plot.key], plot, window_s=np.inf)
+            self.plots[plot.key].visible = arrays is not None
+            if arrays is not None:
+                self.plots[plot.key].data = arrays
 
     def _run(self) -> None:
         last = time.perf_counter()

@@ -14,11 +14,12 @@ from app.model.robot_model import RobotModel
 class RobotView:
     """One mesh node per visual geometry; `update(q)` sets their world poses (call inside `server.atomic()`).
 
-    Meshes are decimated to `max_faces` each and cast no shadows: the browser may render on the CPU (SwiftShader),
-    on the machine that runs the control loop.
+    Meshes are decimated to `max_faces` each (400: 31k faces in all on G1, against 63k at 1500; a software-rendering
+    browser at 1400 x 900 drew 6.9 frames a second with 300 faces a mesh, 4.9 with 1500) and cast no shadows: the
+    browser may render on the CPU (SwiftShader), on the machine that runs the control loop.
     """
 
-    def __init__(self, server: viser.ViserServer, robot: RobotModel, root: str = "/robot", max_faces: int = 1500):
+    def __init__(self, server: viser.ViserServer, robot: RobotModel, root: str = "/robot", max_faces: int = 400):
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()

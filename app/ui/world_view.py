@@ -1,20 +1,17 @@
 """The scene every view shares (the live app, the browser replay, the exported 3D replay): the world around the
-robot, where the viewer starts, and where the head camera's feature panel hangs."""
+robot, the frames of the goal and of the head camera, and where the viewer starts (and returns to on Reset View)."""
 
 from __future__ import annotations
 
 import socket
-from collections.abc import Callable
 
 import numpy as np
 import viser
 
 from app.config.robot import CameraConfig
-from app.ui.camera_view import CameraLayer
 
 VIEWER_POSITION = np.array([2.0, -2.1, 1.1])
 VIEWER_LOOK_AT = (0.0, 0.3, 0.1)
-PANEL_POSITION = np.array([0.1, 1.25, 0.45])
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -23,20 +20,19 @@ def free_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
 
 
-def facing(position: np.ndarray, viewer: np.ndarray) -> np.ndarray:
-    """Rotation of an image panel at `position` seen upright from `viewer` (OpenCV axes: x right, y down)."""
-    z = position - viewer
-    z /= np.linalg.norm(z)
-    y = np.array([0.0, 0.0, -1.0]) - z * (-z[2])
-    y /= np.linalg.norm(y)
-    return np.column_stack([np.cross(y, z), y, z])
-
-
 def add_world(server: viser.ViserServer, board_corners: np.ndarray | None = None):
     """Up axis, floor grid and, if given, the target board (returned, to move it when a scenario changes it)."""
     scene = server.scene
     scene.set_up_direction("+z")
-    scene.add_grid("/grid", width=6.0, height=6.0, position=(0.0, 0.0, -1.2), cell_color=(200, 200, 210))
+    # A browser without a GPU renders on the CPU (SwiftShader, 3-5 frames a second at 1400 x 900 with shadows and
+    # an environment map): no shadows, no environment map, a smaller grid (each about doubled its frame rate).
+    scene.configure_default_lights(cast_shadow=False)
+    scene.configure_environment_map(None)
+    scene.add_light_hemisphere("/fill_light", sky_color=(255, 255, 255), ground_color=(90, 90, 100), intensity=2.0,
+                              position=(0.0, 0.0, 10.0))  # sky along +z
+    server.initial_camera.position = VIEWER_POSITION  # viser's Reset View comes back here
+    server.initial_camera.look_at = VIEWER_LOOK_AT
+    scene.add_grid("/grid", width=4.0, height=4.0, position=(0.0, 0.0, -1.2), cell_color=(200, 200, 210))
     if board_corners is None:
         return None
     faces = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
@@ -46,13 +42,19 @@ def add_world(server: viser.ViserServer, board_corners: np.ndarray | None = None
     return board
 
 
-def add_goal_frame(server: viser.ViserServer):
-    return server.scene.add_frame("/goal", axes_length=0.35, axes_radius=0.008, origin_radius=0.02)
+def add_goal_frame(server: viser.ViserServer, label: bool = True):
+    """The target orientation's frame at the base, labelled at the tip of its x axis (clear of the body)."""
+    frame = server.scene.add_frame("/goal", axes_length=0.35, axes_radius=0.008, origin_radius=0.02)
+    if label:
+        server.scene.add_label("/goal/label", "target", position=(0.38, 0.0, 0.0))
+    return frame
 
 
-def add_feature_panel(server: viser.ViserServer, camera: CameraConfig,
-                      on_goal: Callable[[int, np.ndarray, str], bool], **kwargs) -> CameraLayer:
-    return CameraLayer(server, camera, PANEL_POSITION, facing(PANEL_POSITION, VIEWER_POSITION), on_goal, **kwargs)
+def add_camera_frustum(server: viser.ViserServer, camera: CameraConfig):
+    """Where the head camera looks (its view is each browser's camera panel)."""
+    return server.scene.add_camera_frustum("/camera_frustum", fov=camera.vertical_fov,
+                                           aspect=camera.width_px / camera.height_px, scale=0.12,
+                                           color=(240, 180, 40))
 
 
 def place_viewer(client: viser.ClientHandle) -> None:

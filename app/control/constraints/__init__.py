@@ -1,18 +1,7 @@
-"""Hard constraints, in every level of the hierarchy: each unit yields rows of one kind."""
+"""Hard constraints, in every level of the hierarchy: each unit's `rows(state, ...)` gives one `ConstraintRows`
+(see constraint_rows.py)."""
 
-from __future__ import annotations
+from app.control.constraints.braking import braking_speed
+from app.control.constraints.constraint_rows import BOUNDS, EQUALITY, INEQUALITY, ConstraintRows
 
-import numpy as np
-
-
-def braking_speed(margin: np.ndarray, decel: np.ndarray | float, dt: float) -> np.ndarray:
-    """Largest speed toward a boundary `margin` away that can still be braked at `decel` without crossing it.
-
-    Solves `u dt + u^2 / (2 decel) = margin` (this step at u, then braking at `decel`): u = decel (sqrt(dt^2 +
-    2 margin / decel) - dt). If the previous step respected this bound, braking at `decel` for one step respects
-    the next one, so with `|v - v_prev| <= decel dt` the constraint set stays feasible. Floored at 0: a boundary
-    already crossed may not be approached further, but leaving it is allowed.
-    """
-    m = np.maximum(margin, 0.0)
-    return decel * (np.sqrt(dt * dt + 2.0 * m / decel) - dt)
-
+__all__ = ["BOUNDS", "EQUALITY", "INEQUALITY", "ConstraintRows", "braking_speed"]

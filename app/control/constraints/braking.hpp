@@ -1,4 +1,4 @@
-// braking_speed (mirrors constraints/__init__.py): the largest speed toward a boundary `margin` away that can
+// braking_speed (mirrors braking.py): the largest speed toward a boundary `margin` away that can
 // still be braked at `decel` without crossing it: u dt + u^2 / (2 decel) = margin,
 // u = decel (sqrt(dt^2 + 2 max(margin, 0) / decel) - dt).
 #pragma once

@@ -4,6 +4,7 @@
 // u_brake at the deceleration decel = brake_fraction sum_i |g_i| a_max,i the joints can give the row g; h_max =
 // max(0, (d - d_s) / dt). Rows only for pairs closer than d_activation now or within horizon_s at their approach
 // speed since d_prev. Distances and witness points: coal, through Pinocchio's computeDistances (as Python).
+// Rows: INEQUALITY G v <= h, relaxed under SELF_COLLISION_RATE up to h_max.
 #pragma once
 
 #include <memory>
@@ -18,16 +19,12 @@
 #include <pinocchio/multibody/geometry.hpp>
 
 #include "app/control/constraints/braking.hpp"
+#include "app/control/constraints/constraint_rows.hpp"
+#include "app/model/capsules.hpp"
 
 namespace orbit {
 
-struct CapsuleArrays {
-  std::vector<int> parent_joint, parent_frame;  // per capsule
-  std::vector<pinocchio::SE3> placement;        // capsule axis frame in its joint's frame (coal: z axis)
-  std::vector<double> radius, length;           // length: the full segment (coal lz)
-  std::vector<std::pair<int, int>> pairs;       // listed pairs (capsule indices)
-};
-
+// The damper rows, and what was measured on the way (mirrors self_collision.py's CollisionRows).
 struct CollisionRows {
   Matrix G;                 // K x nv
   Vector h, h_max;          // K
@@ -39,28 +36,22 @@ struct CollisionRows {
 
 class SelfCollisionConstraint {
  public:
-  SelfCollisionConstraint(const CapsuleArrays& caps, double d_s, double d_activation, double xi, const Vector& a_max,
-                          double dt, double brake_fraction, double horizon_s = 0.2, double recovery_speed = 0.01)
+  SelfCollisionConstraint(const model::CapsuleSet& caps, double d_s, double d_activation, double xi,
+                          const Vector& a_max, double dt, double brake_fraction, double horizon_s = 0.2,
+                          double recovery_speed = 0.01)
       : d_s(d_s), d_activation(d_activation), xi(xi), a_max(a_max), brake_fraction(brake_fraction),
-        horizon_s(horizon_s), recovery_speed(recovery_speed), dt(dt) {
-    for (size_t i = 0; i < caps.radius.size(); ++i) {
-      auto shape = std::make_shared<coal::Capsule>(caps.radius[i], caps.length[i]);
-      geometry_model_.addGeometryObject(pinocchio::GeometryObject(
-          "capsule_" + std::to_string(i), static_cast<pinocchio::JointIndex>(caps.parent_joint[i]),
-          static_cast<pinocchio::FrameIndex>(caps.parent_frame[i]), caps.placement[i], shape));
-    }
+        horizon_s(horizon_s), recovery_speed(recovery_speed), dt(dt), geometry_model_(caps.geometry_model()),
+        geometry_data_(std::make_unique<pinocchio::GeometryData>(geometry_model_)) {
     for (const auto& [i, j] : caps.pairs) {
-      geometry_model_.addCollisionPair(pinocchio::CollisionPair(i, j));
-      joint_1_.push_back(caps.parent_joint[i]);
-      joint_2_.push_back(caps.parent_joint[j]);
+      joint_1_.push_back(static_cast<int>(caps.joint[i]));
+      joint_2_.push_back(static_cast<int>(caps.joint[j]));
     }
-    geometry_data_ = std::make_unique<pinocchio::GeometryData>(geometry_model_);
   }
 
   size_t n_pairs() const { return joint_1_.size(); }
 
-  // Rows at this step (d_prev: the previous step's distances of every listed pair, or null).
-  void rows(KinematicState& state, const Vector* d_prev, CollisionRows& out) {
+  // Rows at this step into `out` (d_prev: the previous step's distances of every listed pair, or null).
+  ConstraintRows rows(KinematicState& state, const Vector* d_prev, CollisionRows& out) {
     const int nv = state.model.nv;
     const auto P = static_cast<Eigen::Index>(n_pairs());
     out.active.clear();
@@ -71,7 +62,7 @@ class SelfCollisionConstraint {
       out.h_max.resize(0);
       out.min_distance = std::numeric_limits<double>::infinity();
       out.min_pair = -1;
-      return;
+      return view(out);
     }
     pinocchio::updateGeometryPlacements(state.model, state.data, geometry_model_, *geometry_data_);
     pinocchio::computeDistances(geometry_model_, *geometry_data_);
@@ -113,6 +104,7 @@ class SelfCollisionConstraint {
       out.h[r] = std::max(bound, -recovery_speed);
       out.h_max[r] = std::max(margin / dt, 0.0);
     }
+    return view(out);
   }
 
   double d_s, d_activation, xi;
@@ -120,6 +112,16 @@ class SelfCollisionConstraint {
   double brake_fraction, horizon_s, recovery_speed, dt;
 
  private:
+  static ConstraintRows view(const CollisionRows& c) {
+    ConstraintRows r;
+    r.kind = INEQUALITY;
+    r.G = &c.G;
+    r.h = &c.h;
+    r.h_max = &c.h_max;
+    r.relaxation = SELF_COLLISION_RATE;
+    return r;
+  }
+
   pinocchio::GeometryModel geometry_model_;
   std::unique_ptr<pinocchio::GeometryData> geometry_data_;
   std::vector<int> joint_1_, joint_2_;  // per listed pair, the joint of each side

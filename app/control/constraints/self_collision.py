@@ -12,8 +12,11 @@ claimed, so the damper never asks for a deceleration the limbs cannot give. A pa
 (second-order drift of a limb sliding along another) is asked to separate at up to `recovery_speed`; where that
 is infeasible, the hierarchy's rate relaxation floors the bound at 0: it may not get closer, and the QP stays
 feasible (v = 0 satisfies it).
-Only pairs closer than `d_activation`, now or within `horizon_s` at their current approach speed, get a row.
-Distances and witness points come from coal.
+Only pairs closer than `d_activation`, now or within `horizon_s` at their current approach speed (from the previous
+step's distances, the controller's explicit state), get a row. Distances and witness points come from coal.
+Rows: `INEQUALITY` `G v <= h`, relaxed under `self_collision_rate` up to `h_max = max(0, (d - d_s) / dt)`, the
+speed that would reach `d_s` in one step: the approach rate gives, never the safety distance (mirrored by
+self_collision.hpp).
 """
 
 from __future__ import annotations
@@ -22,20 +25,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.control.constraints import braking_speed
+from app.control.constraints.braking import braking_speed
+from app.control.constraints.constraint_rows import INEQUALITY, ConstraintRows
 from app.control.kinematics import KinematicState
 from app.model.capsules import CapsuleSet
 
+RELAXATION = "self_collision_rate"
 
-@dataclass
-class CollisionRows:
-    G: np.ndarray  # K x nv
-    h: np.ndarray  # K: the damper bound
-    h_max: np.ndarray  # K: `max(0, (d - d_s) / dt)`, the bound that only forbids reaching d_s in one step
-    names: list[str]
-    min_distance: float  # over every listed pair, m
-    min_pair: str  # the pair at min_distance
-    d_all: np.ndarray  # distance of every listed pair, m
+
+@dataclass(slots=True)
+class CollisionRows(ConstraintRows):
+    """The damper rows (`G`, K x nv; `h`; `h_max`; `names`, the pairs), and what was measured on the way."""
+
+    min_distance: float = float("inf")  # over every listed pair, m
+    min_pair: str = ""  # the pair at min_distance
+    d_all: np.ndarray | None = None  # distance of every listed pair, m
+
+
+def _rows(G, h, h_max, names, min_distance, min_pair, d_all) -> CollisionRows:
+    return CollisionRows(INEQUALITY, G=G, h=h, h_max=h_max, relaxation=RELAXATION, names=names,
+                         min_distance=min_distance, min_pair=min_pair, d_all=d_all)
 
 
 class SelfCollisionConstraint:
@@ -84,8 +93,7 @@ class SelfCollisionConstraint:
         caps = self.capsules
         nv = state.robot.nv
         if len(caps.pairs) == 0:
-            return CollisionRows(np.zeros((0, nv)), np.zeros(0), np.zeros(0), self._empty_names, float("inf"), "",
-                                 np.zeros(0))
+            return _rows(np.zeros((0, nv)), np.zeros(0), np.zeros(0), self._empty_names, float("inf"), "", np.zeros(0))
         d_all = caps.compute_distances(state.data)
         k_min = int(d_all.argmin())
         d_pred = d_all
@@ -94,15 +102,8 @@ class SelfCollisionConstraint:
             d_pred = d_all - np.maximum(approach, 0.0) * self.horizon_s
         active = np.flatnonzero(d_pred < self.d_activation)
         if len(active) == 0:
-            return CollisionRows(np.zeros((0, nv)), np.zeros(0), np.zeros(0), self._empty_names,
-                                 float(d_all[k_min]), caps.pair_names[k_min], d_all)
+            return _rows(np.zeros((0, nv)), np.zeros(0), np.zeros(0), self._empty_names, float(d_all[k_min]),
+                         caps.pair_names[k_min], d_all)
         G, h, h_max = self._rows(state, active, d_all[active])
-        return CollisionRows(
-            G=G,
-            h=h,
-            h_max=h_max,
-            names=list(map(caps.pair_names.__getitem__, active.tolist())),
-            min_distance=float(d_all[k_min]),
-            min_pair=caps.pair_names[k_min],
-            d_all=d_all,
-        )
+        return _rows(G, h, h_max, list(map(caps.pair_names.__getitem__, active.tolist())), float(d_all[k_min]),
+                     caps.pair_names[k_min], d_all)

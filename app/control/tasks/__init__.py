@@ -1,17 +1,6 @@
-"""Tasks: each gives least-squares rows `J v ~= e_dot*` for one level of the hierarchy."""
+"""Tasks: each unit's `rows(state, ...)` gives least-squares rows `J v ~= e_dot*` (`TaskRows`) for one level of the
+hierarchy."""
 
-from dataclasses import dataclass
+from app.control.tasks.task_rows import TaskRows
 
-import numpy as np
-
-
-@dataclass
-class TaskRows:
-    """`J v = target` in least squares; `optimality` are the rows that a lower level must keep equal."""
-
-    J: np.ndarray
-    target: np.ndarray
-    error: float  # scalar error of the task, for reporting
-    optimality: np.ndarray | None = None
-    joint_selector: bool = False  # J = [0 I] (all joints, no base): the hierarchy can skip J N products
-    exact_first: bool = False  # full row rank: try meeting it exactly in one QP before the two levels
+__all__ = ["TaskRows"]

@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from app.control.kinematics import KinematicState
-from app.control.tasks import TaskRows
+from app.control.tasks.task_rows import TaskRows
 
 
 class BaseOrientationTask:

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from app.control.kinematics import KinematicState
-from app.control.tasks import TaskRows
+from app.control.tasks.task_rows import TaskRows
 
 
 class StrokeTask:

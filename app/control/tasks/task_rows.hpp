@@ -1,4 +1,4 @@
-// TaskRows (mirrors tasks/__init__.py): least-squares rows J v ~= target for one level; `optimality` are the
+// TaskRows (mirrors tasks/task_rows.py): least-squares rows J v ~= target for one level; `optimality` are the
 // rows a lower level keeps equal (null: J itself).
 #pragma once
 

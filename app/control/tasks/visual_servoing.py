@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.control.kinematics import KinematicState
-from app.control.tasks import TaskRows
+from app.control.tasks.task_rows import TaskRows
 from app.model.camera import FeatureMeasurement
 
 

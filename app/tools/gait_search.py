@@ -1,4 +1,6 @@
-"""Finding gaits offline: the loop that turns the base most per cycle about one body axis, under the hard limits.
+"""`orbit-teleop gaits ROBOT`, offline beside the capsule fit: the loop that turns the base most per cycle about one
+body axis, under the hard limits, for each axis and direction; the controller reads the library it writes
+(`app.gaits.library`) and never runs this.
 
 Variables: the cosine and sine coefficients of the joints the robot's `[gaits]` table names, at a period `T`
 (each of the robot's `periods_s` in turn; the fastest gait in deg/s is kept). Maximised: the rotation per cycle
@@ -15,14 +17,20 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 from scipy.optimize import minimize
 
+from app.config.errors import ConfigError
+from app.config.fields import check_float
+from app.gaits.library import gait_joints, library_path, markdown_table, table_rows, write_library
 from app.gaits.loop import AXES, Gait, Holonomy, shortest_period
 from app.model.capsules import CapsuleSet, non_adjacent_pairs
+from app.model.robot_model import RobotModel
 
 
 @dataclass(frozen=True)
@@ -185,3 +193,31 @@ def make_gait(ev: LoopEvaluator, axis: int, direction: int, x: np.ndarray) -> Ga
         center=center.copy(), c=c, s=s, rotation=rotation,
         min_distance=float(ev.distances(x, 720).min()), scale_rotation=tuple(scales),
     )
+
+
+def search_library(robot_name: str, seeds: int, iterations: int, d_s: float, write: bool = True,
+                   log: Callable[[str], None] | None = None) -> tuple[str, Path | None]:
+    """`orbit-teleop gaits ROBOT`: one gait per body axis and direction, checked options first; returns the
+    library's table and the file written (None when not `write`). No feasible loop for one of them is a
+    ConfigError that says what to change."""
+    robot = RobotModel.load(robot_name)
+    joints = gait_joints(robot, robot_name)
+    search = GaitSearch(joints=joints, seeds=int(check_float("--seeds", seeds, minimum=1, maximum=100)),
+                        max_iterations=int(check_float("--iterations", iterations, minimum=1, maximum=10_000)),
+                        d_s=check_float("--d-s", d_s, minimum=0.0, maximum=0.5))
+    gaits = []
+    for axis in range(3):
+        for direction in (1, -1):
+            try:
+                gaits.append(optimize_gait(robot, axis, direction, search, periods=robot.config.gait_periods,
+                                           log=log))
+            except RuntimeError as e:
+                raise ConfigError("gaits", f"{e}: try more --seeds or --iterations, a smaller --d-s, or other "
+                                           f"[gaits] joints") from None
+    table = markdown_table(table_rows(gaits, robot))
+    if not write:
+        return table, None
+    path = library_path(robot)
+    write_library(path, robot, gaits, f"orbit-teleop gaits {robot_name} --seeds {seeds} --iterations {iterations} "
+                                      f"--d-s {d_s}")
+    return table, path

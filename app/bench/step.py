@@ -9,24 +9,22 @@ benchmark runs on this machine).
 
 from __future__ import annotations
 
-import os
-import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
+from app.bench.headless import headless_real_time_factor
+from app.bench.machine import machine
 from app.config.errors import ConfigError
+from app.config.paths import SCENARIOS_DIR as SCENARIOS
 from app.config.robot import load_robot_config
 from app.config.scenario import load_scenario
 from app.control.qp import benchmark_backends
 from app.runner.run import ScenarioRunner
-from app.runner.speed import headless_real_time_factor
 
 RATIO_ROUNDS = 4  # ABBA rounds of whole runs for orientation_ratio_vs_placo
 
-SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 PARTS = ("kinematics", "collision", "tasks", "qp")
 
 
@@ -72,44 +70,24 @@ def _part_median(arrays: dict[str, np.ndarray], part: str) -> float | None:
     return float(np.median(arrays[key]) * 1e3) if key in arrays else None
 
 
-def machine() -> dict:
-    """Python, the CPU's model name and its logical cores (from /proc/cpuinfo: `platform.processor()` is often
-    empty on Linux)."""
-    cpu, cores = platform.processor() or platform.machine(), os.cpu_count() or 0
-    try:
-        text = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
-    except OSError:
-        text = ""
-    names = [line.split(":", 1)[1].strip() for line in text.splitlines() if line.lower().startswith("model name")]
-    if names:
-        cpu, cores = names[0], len(names)
-    return {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-            "cpu": cpu, "cores": cores}
-
-
 def _lean_loop(runs: list[tuple[Path, list[str]]], steps: int, block: int = 100) -> list[np.ndarray]:
     """Control step times (s) of orientation scenarios stepped side by side in a loop that does nothing else (no
     metrics between steps), in turns of `block` steps each, the order of the turns alternating."""
-    runners = []
-    for path, overrides in runs:
-        runner = ScenarioRunner(load_scenario(path, [*overrides, f"duration_s={steps * 0.01}", "dt=0.01"]))
-        runner.sim.reset(runner.q0.copy())
-        runner.controller.reset(runner.q0.copy(), None)
-        runners.append(runner)
-    q = [r.q0.copy() for r in runners]
-    changes = [dict(r.targets) for r in runners]
+    runners = [ScenarioRunner(load_scenario(path, [*overrides, f"duration_s={steps * 0.01}", "dt=0.01"]))
+               for path, overrides in runs]
+    for runner in runners:
+        runner.rig.reset()
+    changes = [dict(r.goals) for r in runners]
     times = [np.zeros(steps) for _ in runners]
     for turn, start in enumerate(range(0, steps, block)):
         order = list(range(len(runners)))
         for i in order if turn % 2 == 0 else order[::-1]:
-            runner = runners[i]
+            rig = runners[i].rig
             for k in range(start, min(start + block, steps)):
                 if k in changes[i]:
-                    runner.apply_target(changes[i][k])
-                t0 = time.perf_counter()
-                res = runner.controller.step(q[i])
-                times[i][k] = time.perf_counter() - t0
-                q[i], _ = runner.sim.step(q[i], res.v, runner.scenario.dt)
+                    rig.set_goal(changes[i][k].value, changes[i][k].waypoints)
+                rig.step()
+                times[i][k] = rig.controller_seconds
     return times
 
 
@@ -150,7 +128,8 @@ def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | No
     python = [*on_robot, 'solver="daqp"', 'core="python"']
     runs = {"orientation": (orientation, compiled), "vs": (vs, compiled),
             "python_orientation": (orientation, python), "python_vs": (vs, python),
-            "placo_orientation": (orientation, [*on_robot, 'controller="placo"'])}
+            "placo_orientation": (orientation, [*on_robot, 'controller="placo"']),
+            "placo_vs": (vs, [*on_robot, 'controller="placo"'])}
     log(f"bench: {', '.join(runs)}: {rounds} rotating ABBA rounds ...")
     pooled = _rounds(runs, steps, rounds)
     med = {k: float(np.median(a["step_time_s"]) * 1e3) for k, a in pooled.items()}
@@ -179,6 +158,10 @@ def run_benchmark(steps: int = 1500, robot: str = "g1", backends: list[str] | No
         "placo_orientation_step_ms_p99": p99["placo_orientation"],
         "orientation_ratio_vs_placo": med["orientation"] / med["placo_orientation"],
         "vs_step_over_placo_orientation_step": med["vs"] / med["placo_orientation"],
+        "placo_vs_step_ms_median": med["placo_vs"],
+        "placo_vs_step_ms_p99": p99["placo_vs"],
+        "placo_vs_over_placo_orientation_step": med["placo_vs"] / med["placo_orientation"],
+        "vs_ratio_vs_placo": med["vs"] / med["placo_vs"],
         "compiled_speedup_orientation": med["python_orientation"] / med["orientation"],
         "compiled_speedup_vs": med["python_vs"] / med["vs"],
         "ratio_rounds": rounds,
@@ -210,7 +193,8 @@ def _print_table(r: dict) -> None:
     lines.append(f"Over {r['ratio_rounds']} rotating ABBA rounds ({r['backend']}): compiled orientation"
                  f" {r['orientation_step_ms_median']:.3f}, VS {r['vs_step_ms_median']:.3f}; Python orientation"
                  f" {r['python_orientation_step_ms_median']:.3f}, VS {r['python_vs_step_ms_median']:.3f};"
-                 f" PlaCo {r['placo_orientation_step_ms_median']:.3f}")
+                 f" PlaCo orientation {r['placo_orientation_step_ms_median']:.3f},"
+                 f" VS {r['placo_vs_step_ms_median']:.3f}")
     lines.append(f"  orientation / PlaCo = {r['orientation_ratio_vs_placo']:.2f} (in a loop that does nothing else:"
                  f" {r['lean_loop']['orientation_ratio_vs_placo']:.2f}), VS / PlaCo orientation ="
                  f" {r['vs_step_over_placo_orientation_step']:.2f}; compiled speed-up: orientation"

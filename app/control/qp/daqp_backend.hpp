@@ -35,9 +35,9 @@ struct QP {
   }
 };
 
-class DaqpSolver {
+class DaqpBackend {
  public:
-  DaqpSolver() { daqp_default_settings(&settings_); }
+  DaqpBackend() { daqp_default_settings(&settings_); }
 
   // The solution in x; false where daqp's exit flag is below 1 or the solution is not finite.
   bool solve(const QP& qp, Vector& x) {

@@ -18,6 +18,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from app.bench.machine import machine
+from app.config.paths import ROOT
 from app.sweep.execute import Progress, run_variants
 from app.sweep.ids import code_version
 from app.sweep.spec import load_sweep
@@ -28,7 +30,6 @@ ROUNDS = 7
 CPUS = 2
 RELEASE_TIMEOUT_S = 60.0
 WARM_UP_TRIES = 5
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def bench_sweep_file(directory: Path, count: int = VARIANTS, duration_s: float = DURATION_S) -> Path:
@@ -107,7 +108,6 @@ def run_sweep_benchmark(rounds: int = ROUNDS, count: int = VARIANTS, duration_s:
                         log=None) -> dict:
     import ray
 
-    from app.bench import machine
     from app.sweep.command import start_ray
 
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))

@@ -15,12 +15,10 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from app.bench import machine
-from app.config.robot import ROBOT_MODELS_DIR
+from app.bench.machine import machine
+from app.config.paths import SCENARIOS_DIR as SCENARIOS
 from app.config.scenario import load_scenario
 from app.runner.run import ScenarioRunner
-
-SCENARIOS = ROBOT_MODELS_DIR.parent / "scenarios"
 
 
 def _camera_rate(runner: ScenarioRunner, frames: int) -> dict:

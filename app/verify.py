@@ -15,7 +15,11 @@ import numpy as np
 
 from app.config.scenario import parse_scenario
 from app.record.mcap_file import Recording, RecordingError
-from app.record.records import StepRecord, command_from_record
+from app.record.metadata import git_revision
+from app.record.records import StepRecord
+from app.runner.run import ScenarioRunner
+from app.server.commands import command_from_record
+from app.server.session import TeleopSession
 
 LOOP_ONLY = ("SetSpeed", "StartRecording", "StopRecording")  # the loop's own: pacing and files, not the motion
 
@@ -55,6 +59,10 @@ def verify(rec: Recording) -> Verification:
     if changed and not result.identical:
         result.note = (f"{result.note} The robot's {', '.join(changed)} differ from the recording's "
                        "(metadata robot_files): the re-run used today's.").strip()
+    recorded, now = rec.metadata.get("git_revision", "unknown"), git_revision()
+    if not result.identical and recorded != now:
+        result.note = (f"{result.note} The code changed since the recording (recorded at {recorded}, "
+                       f"re-run at {now}).").strip()
     return result
 
 
@@ -83,8 +91,6 @@ def _scenario(metadata: dict, data: dict):
 
 
 def _replay_scenario(rec: Recording) -> list[StepRecord]:
-    from app.runner.run import ScenarioRunner
-
     scenario = _scenario(rec.metadata, rec.metadata["scenario_data"])
     out: list[StepRecord] = []
     ScenarioRunner(scenario).run(observer=out.append)
@@ -92,8 +98,6 @@ def _replay_scenario(rec: Recording) -> list[StepRecord]:
 
 
 def _replay_session(rec: Recording) -> list[StepRecord]:
-    from app.server.session import TeleopSession
-
     meta = rec.metadata
     session = TeleopSession(_scenario(meta, meta["scenario_data"]),
                             use_scenario_target=bool(meta.get("use_scenario_target")))

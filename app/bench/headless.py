@@ -2,24 +2,20 @@
 
 `headless_real_time_factor`: simulated over wall-clock seconds of a 20 s `g1_yaw_90` run through the runner,
 metrics included, start-up (loading the robot, building the runner) excluded; the measure of `bench --dynamics`'
-kinematic factor. `python -m app.runner.speed [--set KEY=VALUE ...] [--python-sim]` prints the factor and where a
-step's time goes, by part (perf_counter around each call of the run loop); `--python-sim` runs the simulation step
-and the bookkeeping on their Python references whatever the controller's core (the runner before they were
+kinematic factor. `orbit-teleop bench --headless [--set KEY=VALUE ...] [--python-sim]` prints the factor and where
+a step's time goes, by part (perf_counter around each call of the run loop); `--python-sim` runs the simulation
+step and the bookkeeping on their Python references whatever the controller's core (the runner before they were
 compiled).
 """
 
 from __future__ import annotations
 
-import argparse
 import functools
-import json
 import time
 
-from app.config.robot import ROBOT_MODELS_DIR
+from app.config.paths import SCENARIOS_DIR as SCENARIOS
 from app.config.scenario import load_scenario
 from app.runner.run import ScenarioRunner
-
-SCENARIOS = ROBOT_MODELS_DIR.parent / "scenarios"
 
 
 def _runner(robot: str, seconds: float, overrides: list[str]) -> ScenarioRunner:
@@ -58,7 +54,7 @@ def headless_breakdown(robot: str = "g1", seconds: float = 20.0, overrides: list
         from app.runner.metrics import RunBookkeeping
         from app.sim.kinematic import KinematicSimulation
 
-        runner.sim, runner.book = KinematicSimulation(runner.robot), RunBookkeeping(runner.robot, runner.all_pairs)
+        runner.rig.sim, runner.book = KinematicSimulation(runner.robot), RunBookkeeping(runner.robot, runner.all_pairs)
     acc: dict[str, float] = {}
     _timed(runner.controller, "step", "controller", acc)
     _timed(runner.sim, "step", "sim_step", acc)
@@ -74,17 +70,3 @@ def headless_breakdown(robot: str = "g1", seconds: float = 20.0, overrides: list
     return {"core": runner.core, "sim_and_bookkeeping": "python" if python_sim else runner.core, "steps": steps,
             "real_time_factor": seconds / wall, "step_ms": 1e3 * wall / steps, "parts_ms": parts,
             "real_time_factor_without_controller": seconds / (wall - acc["controller"])}
-
-
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--robot", default="g1")
-    p.add_argument("--seconds", type=float, default=20.0)
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--python-sim", action="store_true", help="the simulation step and bookkeeping in Python")
-    args = p.parse_args(argv)
-    print(json.dumps(headless_breakdown(args.robot, args.seconds, args.set, args.python_sim), indent=2))
-
-
-if __name__ == "__main__":
-    main()

@@ -1,0 +1,66 @@
+"""`orbit-teleop bench`: which benchmark a command line asks for, checked before anything runs."""
+
+from __future__ import annotations
+
+import json
+
+from app.config.errors import ConfigError
+from app.config.fields import check_float
+
+
+def rounds_option(given: int | None, default: int) -> int:
+    if given is not None and given < 1:
+        raise ConfigError("--rounds", f"at least 1, got {given}")
+    return default if given is None else given
+
+
+def bench_command(args) -> int:
+    """Runs the benchmark the options name (the step by default) and prints its JSON report with `--json`."""
+    from app.config.robot import load_robot_config
+
+    if args.set and args.sweep:
+        raise ConfigError("--set", "bench --sweep times its own 20 variants: --set applies to the other benchmarks")
+    if args.python_sim and not args.headless:
+        raise ConfigError("--python-sim", "only with --headless")
+    if args.set:  # checked on the scenario every benchmark runs, before anything runs
+        from app.config.paths import SCENARIOS_DIR
+        from app.config.scenario import load_scenario
+
+        load_scenario(SCENARIOS_DIR / "g1_yaw_90.toml", [*args.set, f'robot="{args.robot}"'])
+    given = args.seconds
+    default_seconds = 20.0 if args.headless else 10.0
+    args.seconds = default_seconds if given is None else given
+    if args.dynamics:
+        from app.bench.dynamics import run_dynamics_benchmark
+
+        load_robot_config(args.robot)
+        seconds = check_float("--seconds", args.seconds, minimum=1.0, maximum=600.0)
+        report = run_dynamics_benchmark(seconds=seconds, robot=args.robot, overrides=args.set)
+    elif args.sweep:
+        from app.bench.sweep import ROUNDS, run_sweep_benchmark
+
+        report = run_sweep_benchmark(rounds=rounds_option(args.rounds, ROUNDS))
+    elif args.loop:
+        from app.bench.loop import run_loop_benchmark
+
+        load_robot_config(args.robot)
+        seconds = check_float("--seconds", args.seconds, minimum=2.0, maximum=600.0)
+        rates = [check_float("--rates", r, minimum=1.0, maximum=2000.0) for r in args.rates]
+        report = run_loop_benchmark(seconds=seconds, robot=args.robot, rates=rates, browser=not args.no_browser,
+                                    overrides=tuple(args.set))
+    elif args.headless:
+        from app.bench.headless import headless_breakdown
+
+        load_robot_config(args.robot)
+        seconds = check_float("--seconds", args.seconds, minimum=1.0, maximum=600.0)
+        report = headless_breakdown(args.robot, seconds, args.set, args.python_sim)
+        if not args.json:
+            print(json.dumps(report, indent=2))
+    else:
+        from app.bench.step import RATIO_ROUNDS, run_benchmark
+
+        report = run_benchmark(steps=args.steps, robot=args.robot, backends=args.backends,
+                               rounds=rounds_option(args.rounds, RATIO_ROUNDS), overrides=args.set)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    return 0

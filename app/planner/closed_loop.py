@@ -1,0 +1,253 @@
+"""The planner in closed loop: a controller that tracks plans, over the stroke planner it falls back on.
+
+`PlanningController` wraps a `ReorientingController` (either core) and steps like it. Every `replan_steps` control
+steps it asks its plan source for a plan from the measured state (warm-started from the plan in force) and takes
+the newest plan that came back; at every step the `PlanTracker` hands the plan's joint path to the core's stroke
+task (level 1, the orientation task off) and the core's QP steps with every hard constraint in force (`A v = 0`,
+the dampers, the limits): the plan proposes, the QP guarantees. Within `finish_angle` of the goal the one-shot task
+finishes (orientation, then posture back to `q_d`). A late or failed solve keeps the last plan for up to
+`max_plan_age` replanning periods; then today's strokes run until a solve succeeds (`status` says which).
+
+Plan sources: `InProcessPlans` solves at the request, in the control step (headless runs and sweeps: a run stays
+deterministic); a planner process beside a live loop is another source with the same two calls (`request`, `take`),
+whose plans come back later, computed from an older state (a plan is a function of absolute time).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from app.control.protocol import DelegatingController
+from app.control.reorient import ReorientingController
+from app.planner.planner import Plan, Planner
+from app.planner.tracker import PlanTracker
+
+
+def _angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return float(np.linalg.norm(pin.log3(Ra.T @ Rb)))
+
+
+def plan_goal(R: np.ndarray, targets: list[np.ndarray], reach: float = np.pi) -> tuple[int, np.ndarray]:
+    """Which of `targets` (waypoints, then the goal) to head for, and the attitude halfway along the way there.
+
+    The way is the path from `R` through the targets; the farthest target at most `reach` along it is taken, so a
+    180 deg turn is one plan and a 360 deg yaw goes round in a few. The halfway attitude is where the plan's chart
+    is centred: it says which way to turn (a 180 deg turn's two ways are the same rotation's)."""
+    points = [R, *targets]
+    lengths = [_angle(a, b) for a, b in itertools.pairwise(points)]
+    along = np.cumsum(lengths)
+    i = max(0, int(np.searchsorted(along, reach + 1e-9, side="right")) - 1)
+    half = 0.5 * along[i]
+    k = int(np.searchsorted(along, half))  # the segment the halfway point falls on: points[k] -> points[k + 1]
+    before = along[k - 1] if k > 0 else 0.0
+    a, b = points[k], points[k + 1]
+    s = (half - before) / lengths[k] if lengths[k] > 1e-12 else 0.0
+    return i, a @ pin.exp3(s * pin.log3(a.T @ b))
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """What a plan is solved from: the measured state at time `t`, the attitude to head for, the plan in force."""
+
+    t: float
+    q: np.ndarray
+    v: np.ndarray  # the last command (nv): the joints' velocities a plan starts from
+    goal: np.ndarray  # 3 x 3, world
+    warm: Plan | None
+    anchor: np.ndarray  # halfway along the way to `goal` (where a new goal's chart is centred)
+
+
+class InProcessPlans:
+    """Solves each request at once, in the caller's step: deterministic, for headless runs."""
+
+    def __init__(self, planner: Planner):
+        self.planner = planner
+        self._plan: Plan | None = None
+
+    def reset(self) -> None:
+        self.planner.reset()
+        self._plan = None
+
+    def request(self, req: PlanRequest) -> None:
+        self._plan = self.planner.plan(req.q, req.v, req.goal, req.t, warm=req.warm, anchor=req.anchor)
+
+    def take(self) -> Plan | None:
+        """The newest plan not taken yet (None: none came back since the last take: a late solve)."""
+        plan, self._plan = self._plan, None
+        return plan
+
+
+@dataclass(frozen=True)
+class PlannerStatus:
+    """What the operator is shown of the planner, live."""
+
+    state: str  # PlanTracker's: idle, tracking, stale, fallback; or finishing (the one-shot task)
+    reason: str  # why the last replan brought no new plan: "", "late", "failed", "unsafe"
+    solve_ms: float  # the last plan's solve time
+    iterations: int
+    time_to_target_s: float | None  # predicted, from now (None: not within the horizon)
+    plan_age: int  # replanning periods since the plan in force was solved
+
+
+class PlanningController(DelegatingController):
+    """The plan tracker over `strokes` (the stroke planner over a core), which it falls back on."""
+
+    def __init__(self, strokes: ReorientingController, source, settings, dt: float | None = None):
+        super().__init__(strokes)
+        self.strokes = strokes
+        self.source = source
+        self.mpc = settings
+        self.tracker = PlanTracker(settings, dt or strokes.settings.dt)
+        self._goal = np.array(self.orientation.R_des, dtype=float)
+        self._waypoints: list[np.ndarray] = []
+        self._reset_run()
+        self.solve_times: list[float] = []
+        self.iterations: list[int] = []
+        self.statuses: dict[str, int] = {}
+        self.state_steps: dict[str, int] = {}
+        self.late = 0
+        self.plan_min_distance = np.inf
+
+    def _reset_run(self) -> None:
+        self.finished = False
+        self.reason = ""
+        self._steps = 0
+        self._next_replan = 0  # the step of the next solve: every replan_steps, and at once for a new goal
+        self._fallback = False
+        self.tracker.reset()
+        self.source.reset()
+
+    @property
+    def plan(self):
+        """The stroke planner's plan (the strokes run while falling back): what the runner and the UI list."""
+        return self.strokes.plan
+
+    @property
+    def gaits(self):
+        return self.strokes.gaits
+
+    # --- commands ----------------------------------------------------------------------------------------------
+    def reset(self, q, features=None) -> None:
+        super().reset(q, features)
+        self._seeded()
+        self._reset_run()
+
+    def set_mode(self, mode, q, features=None) -> None:
+        super().set_mode(mode, q, features)
+        self._seeded()
+        self._reset_run()
+
+    def seed_targets(self, q, features=None) -> None:
+        super().seed_targets(q, features)
+        self._seeded()
+
+    def _seeded(self) -> None:
+        self._goal = self.orientation.R_des.copy()
+        self._waypoints = []
+        self.finished = True  # nothing to plan until a goal is set
+
+    def set_orientation_target(self, R_des, waypoints=None) -> None:
+        """As the stroke planner's: the same target again keeps the waypoints not yet passed; a new one re-plans."""
+        self.strokes.set_orientation_target(R_des, waypoints)
+        R_des = np.asarray(R_des, dtype=float)
+        moved = _angle(self._goal, R_des) > 1e-9
+        if waypoints is not None or moved:
+            self._waypoints = [np.asarray(R, dtype=float) for R in (waypoints or [])]
+        if moved or waypoints is not None:
+            self.finished = False
+            self._next_replan = self._steps
+        self._goal = R_des.copy()
+
+    # --- the step ----------------------------------------------------------------------------------------------
+    def step(self, q, features=None, hold=False):
+        strokes = self.strokes
+        if hold or strokes.mode == "visual_servoing" or self.finished:
+            if hold and not self.finished:
+                self._leave_plan()
+                self.tracker.reset()
+                self._next_replan = self._steps  # a plan from where the robot comes to rest
+            return strokes.step(q, features, hold)
+        dt = self.settings.dt
+        t = self._steps * dt
+        self._steps += 1
+        R = pin.Quaternion(q[3:7]).normalized().matrix()
+        i, anchor = plan_goal(R, [*self._waypoints, self._goal])
+        self._waypoints = self._waypoints[i:]  # those passed are dropped, as the strokes drop them
+        target = self._waypoints[0] if self._waypoints else self._goal
+        if not self._waypoints and _angle(R, self._goal) <= self.mpc.finish_angle:
+            self.finished = True
+            self._count("finishing")
+            strokes.set_orientation_target(self._goal, [])  # the strokes' own waypoints may lag behind
+            strokes._finish(q)
+            return strokes.step(q, features, hold)
+        if self._steps - 1 >= self._next_replan:
+            self._next_replan = self._steps - 1 + self.mpc.replan_steps
+            self.source.request(PlanRequest(t, q.copy(), self.v_prev.copy(), target, self.tracker.plan, anchor))
+            plan = self.source.take()
+            self._record(plan)
+            self.tracker.offer(plan)
+        if self.tracker.apply(strokes.core, t):
+            if self._fallback:
+                self._leave_fallback()
+            self._count(self.tracker.status)
+            self.orientation.R_des = target
+            return strokes.core.step(q, features, hold)  # the core's QP, without the strokes' own planning
+        if not self._fallback:  # today's strokes from here, on the waypoints not passed yet
+            self._fallback = True
+            strokes.set_orientation_target(self._goal, list(self._waypoints))
+            self._leave_plan()
+        self._count("fallback")
+        return strokes.step(q, features, hold)
+
+    def _leave_plan(self) -> None:
+        """The stroke task was the plan's: the strokes plan afresh, from the one-shot task."""
+        self.stroking = False
+
+    def _leave_fallback(self) -> None:
+        self._fallback = False
+        self.strokes._reset_plan()  # the cycle in progress is dropped: the plan drives the stroke task now
+
+    def _count(self, state: str) -> None:
+        self.state_steps[state] = self.state_steps.get(state, 0) + 1
+
+    def _record(self, plan: Plan | None) -> None:
+        if plan is None:
+            self.late += 1
+            self.reason = "late"
+            return
+        self.solve_times.append(plan.solve_time_s)
+        self.iterations.append(plan.iterations)
+        self.statuses[plan.status] = self.statuses.get(plan.status, 0) + 1
+        self.reason = plan.status if plan.status in ("failed", "unsafe") else ""
+        if plan.status not in ("failed", "unsafe"):  # the plans tracked
+            self.plan_min_distance = min(self.plan_min_distance, plan.min_distance)
+
+    # --- what is known of it -----------------------------------------------------------------------------------
+    @property
+    def status(self) -> PlannerStatus:
+        plan = self.tracker.plan
+        t = self._steps * self.settings.dt
+        state = "finishing" if self.finished and self._steps else ("fallback" if self._fallback
+                                                                    else self.tracker.status)
+        ttt = None
+        if plan is not None and plan.time_to_target_s is not None:
+            ttt = max(0.0, plan.t0 + plan.time_to_target_s - t)
+        last_ms = 1e3 * self.solve_times[-1] if self.solve_times else 0.0
+        return PlannerStatus(state, self.reason, last_ms, self.iterations[-1] if self.iterations else 0, ttt,
+                             self.tracker.missed)
+
+    def planner_summary(self) -> dict:
+        """The planner's solve statistics, as `summary.json` carries them (timings in ms)."""
+        st = np.array(self.solve_times) if self.solve_times else np.zeros(1)
+        it = np.array(self.iterations) if self.iterations else np.zeros(1, dtype=int)
+        return {"planner": "mpc", "planner_solves": len(self.solve_times), "planner_late": self.late,
+                "planner_solve_ms_median": float(np.median(st) * 1e3),
+                "planner_solve_ms_p99": float(np.percentile(st, 99) * 1e3),
+                "planner_solve_ms_max": float(st.max() * 1e3),
+                "planner_iterations_median": float(np.median(it)), "planner_iterations_max": int(it.max()),
+                "planner_statuses": dict(self.statuses), "planner_steps": dict(self.state_steps),
+                "planner_min_plan_distance_m": float(self.plan_min_distance)}

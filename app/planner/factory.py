@@ -1,0 +1,25 @@
+"""The planner a scenario names, around the controller the rig built: the one place that wires them."""
+
+from __future__ import annotations
+
+from app.config.controller import PlannerSettings
+from app.control.reorient import ReorientingController
+from app.model.capsules import CapsuleSet
+
+
+def with_planner(controller, robot, all_pairs: CapsuleSet | None, planner: str, settings: PlannerSettings,
+                 d_s: float):
+    """`controller` (the stroke planner over a core, or another controller) as `planner` names it: "strokes" as it
+    is, "none" the one-shot task alone, "mpc" tracking plans over every pair of `all_pairs` (solved in-process)
+    with the strokes to fall back on. Controllers without strokes (PlaCo) are returned as they are."""
+    if planner == "strokes" or not isinstance(controller, ReorientingController):
+        return controller
+    if planner == "none":
+        return ReorientingController(controller.core)
+    if planner != "mpc":
+        raise ValueError(f"unknown planner {planner!r}")
+    from app.planner.closed_loop import InProcessPlans, PlanningController
+    from app.planner.planner import Planner
+
+    source = InProcessPlans(Planner(robot, all_pairs, settings, d_s=d_s))
+    return PlanningController(controller, source, settings)

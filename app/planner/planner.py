@@ -1,0 +1,241 @@
+"""The planner: one object owns the reduced model, the shooting problem and the solver; `plan` returns a `Plan`.
+
+A plan starts from a measured state (`q`, the commanded `v`), is solved with BoxFDDP (the control's box holds
+`a_max`), cold from rest the first time for a goal and warm-started from the previous plan shifted to the new
+start time after that. The attitude is written relative to `R_ref`, the rotation halfway from the attitude where
+a goal was first planned to the goal: kept while the goal stays, so a warm start needs no re-expression.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from app.config.controller import PlannerSettings
+from app.model.capsules import CapsuleSet
+from app.planner.kinematics import Bounds, ReducedKinematics
+
+STATUSES = ("ok", "iteration_limit", "unsafe", "failed")  # unsafe: a predicted pair under d_s - 5 mm
+
+
+@dataclass
+class Plan:
+    """A solved horizon. `xs`: knots x [phi, theta, w]; `us`: the accelerations between them; `q_held`: the joint part
+    of `q` the plan starts from (the planned joints' entries are overwritten along the plan)."""
+
+    t0: float  # s, the time of the state it starts from
+    knot_dt: float
+    planned: np.ndarray
+    q_held: np.ndarray
+    xs: np.ndarray
+    us: np.ndarray
+    R_ref: np.ndarray
+    R_goal: np.ndarray
+    attitudes: np.ndarray  # knots x 3 x 3, predicted base rotation (world)
+    errors: np.ndarray  # knots, predicted attitude error to the goal, rad
+    min_distance: float  # m, predicted, over every pair and knot
+    time_to_target_s: float | None  # from t0, when the predicted error falls within 1 deg for good
+    solve_time_s: float
+    iterations: int
+    status: str
+    cost: float
+    K: np.ndarray | None = None  # knots x m x nx: the solver's feedback gains, u = us - K (x - xs)
+    extras: dict = field(default_factory=dict)
+
+    @property
+    def m(self) -> int:
+        return len(self.planned)
+
+    @property
+    def duration(self) -> float:
+        return self.knot_dt * len(self.us)
+
+    def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """`phi`, `theta`, `w` and `a` at time `t` (constant acceleration within a knot; `phi` interpolated
+        linearly between knots); past the horizon, the last knot at rest."""
+        tau = t - self.t0
+        N, h, m = len(self.us), self.knot_dt, self.m
+        if tau >= N * h:
+            x = self.xs[-1]
+            return x[:3], x[3:3 + m], np.zeros(m), np.zeros(m)
+        k = min(N - 1, max(0, int(np.floor(tau / h + 1e-9))))  # a knot's start time falls in that knot
+        s = min(h, max(0.0, tau - k * h))
+        x, a = self.xs[k], self.us[k]
+        theta, w = x[3:3 + m], x[3 + m:]
+        phi = x[:3] + (self.xs[k + 1][:3] - x[:3]) * (s / h)
+        return phi, theta + w * s + a * (s * s / 2), w + a * s, a
+
+    def policy(self, t: float, knots: int, h: float, R_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The plan as a guess for one starting at `t` (knots of `h`, attitudes relative to `R_ref`): at each knot's
+        start the controls `us`, the states `xs` and the gains `K` of `u = us - K (x - xs)`."""
+        m, nx = self.m, 3 + 2 * self.m
+        us, xs, K = np.zeros((knots, m)), np.zeros((knots, nx)), np.zeros((knots, m, nx))
+        E = R_ref.T @ self.R_ref
+        for k in range(knots):
+            tk = t + k * h
+            phi, theta, w, a = self.state_at(tk)
+            us[k] = a
+            xs[k] = np.concatenate([pin.log3(E @ pin.exp3(phi)), theta, w])
+            if self.K is not None and tk - self.t0 < self.duration:
+                K[k] = self.K[min(len(self.K) - 1, int(np.floor((tk - self.t0) / self.knot_dt + 1e-9)))]
+        return us, xs, K
+
+    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The joint reference at time `t`: `q_ref` (joint part, n) and `v_ref` (n); held joints at rest."""
+        _, theta, w, _ = self.state_at(t)
+        q_ref = self.q_held.copy()
+        v_ref = np.zeros_like(q_ref)
+        q_ref[self.planned] = theta
+        v_ref[self.planned] = w
+        return q_ref, v_ref
+
+
+def planned_joints(robot, names: tuple[str, ...] | None = None) -> np.ndarray:
+    """Indices (joint part) of the joints the planner moves: by default the robot's gait joints."""
+    names = names or robot.config.gait_joints or tuple(robot.joint_names)
+    return np.array([robot.joint_index(j) for j in names], dtype=int)
+
+
+class Planner:
+    """Owns every piece of planning state: the model (compiled or Python, `settings.model`), the problem, the solver
+    and the goal's `R_ref`."""
+
+    def __init__(self, robot, capsules: CapsuleSet, settings: PlannerSettings | None = None, d_s: float = 0.03,
+                 planned: np.ndarray | None = None):
+        self.robot = robot
+        self.settings = s = settings or PlannerSettings()
+        self.planned = planned_joints(robot) if planned is None else np.asarray(planned, dtype=int)
+        P = self.planned
+        lim = robot.limits
+        self.bounds = Bounds(lim.q_lower[P], lim.q_upper[P], s.speed_fraction * lim.v_max[P],
+                             s.accel_fraction * lim.a_max[P], robot.q_d[7 + P], d_s + s.clearance)
+        self.kin = ReducedKinematics(robot, capsules, P)
+        self.d_unsafe = d_s - 0.005  # a plan closer than this at any knot is not tracked (issue 20's plan bound)
+        self.nx = 3 + 2 * len(P)
+        self.core = None
+        if s.model == "compiled":
+            from app.planner.compiled import make_compiled
+
+            self.core = make_compiled(robot, capsules, P, self.bounds, s)
+        else:
+            import crocoddyl
+
+            from app.planner.model import ReorientAction
+
+            N = s.knots
+            self.running = [ReorientAction(self.kin, self.bounds, s, s.knot_dt) for _ in range(N)]
+            self.terminal = ReorientAction(self.kin, self.bounds, s, s.knot_dt, terminal=True)
+            self.problem = crocoddyl.ShootingProblem(np.zeros(self.nx), self.running, self.terminal)
+            self.solver = crocoddyl.SolverBoxFDDP(self.problem)
+        self._goal: np.ndarray | None = None
+        self.R_ref = np.eye(3)
+
+    def reset(self) -> None:
+        self._goal = None
+
+    def _set_goal(self, R: np.ndarray, R_goal: np.ndarray, anchor: np.ndarray | None = None) -> bool:
+        """True when the goal is new: then the chart is centred on `anchor` (halfway along the way the turn is to
+        go; default halfway along the shortest way from `R`), and kept while the goal stays."""
+        if self._goal is not None and np.abs(self._goal - R_goal).max() < 1e-12:
+            phi = pin.log3(self.R_ref.T @ R)
+            if np.linalg.norm(phi) < np.radians(135.0):
+                return False
+            anchor = None  # far from the centre (a disturbance): re-centred on the shortest way
+        self._goal = R_goal.copy()
+        self.R_ref = R @ pin.exp3(0.5 * pin.log3(R.T @ R_goal)) if anchor is None else np.array(anchor, dtype=float)
+        if self.core is not None:
+            self.core.set_goal(pin.log3(self.R_ref.T @ R_goal))
+        else:
+            for mdl in [*self.running, self.terminal]:
+                mdl.set_goal(self.R_ref, R_goal)
+        return True
+
+    def _solve(self, x0: np.ndarray, us: np.ndarray, xs: np.ndarray, K: np.ndarray, iterations: int,
+               q_joints: np.ndarray):
+        """(xs, us, K, iterations, cost, status, closest pair per knot) from `x0`, the guess rolled out under the
+        policy `u = clip(us - K (x - xs))`: every FDDP iterate is then a rollout, a plan wherever it stops."""
+        th_stop = 1e-6
+        N, m, nx = len(us), len(self.planned), self.nx
+        if self.core is not None:
+            self.core.set_held(q_joints)
+            xs, us, K, it, cost, converged, error, d_knots = self.core.solve(
+                x0, np.ascontiguousarray(us), np.ascontiguousarray(xs), np.ascontiguousarray(K.reshape(N * m, nx)),
+                iterations, th_stop)
+            status = "failed" if error else ("ok" if converged else "iteration_limit")
+            return xs, us, K.reshape(N, m, nx), it, cost, status, d_knots
+        self.kin.set_held(q_joints)
+        self.problem.x0 = x0
+        lim = self.bounds.a_limit
+        guess_x, guess_u = [x0], []
+        for k in range(N):
+            guess_u.append(np.clip(us[k] - K[k] @ (guess_x[k] - xs[k]), -lim, lim))
+            guess_x.append(self.running[0].step(guess_x[k], guess_u[k]))
+        self.solver.th_stop = th_stop
+        try:
+            status = "ok" if self.solver.solve(guess_x, guess_u, iterations, True) else "iteration_limit"
+        except Exception:
+            status = "failed"
+        xs, us = np.array(self.solver.xs), np.array(self.solver.us)
+        K = np.array(self.solver.K).reshape(N, m, nx)
+        d_knots = np.array([self.kin.distances(x[3:3 + m]).min() if np.isfinite(x).all() else -np.inf for x in xs])
+        return xs, us, K, self.solver.iter, float(self.solver.cost), status, d_knots
+
+    def plan(self, q: np.ndarray, v: np.ndarray, goal_R: np.ndarray, t: float = 0.0, warm: Plan | None = None,
+             anchor: np.ndarray | None = None) -> Plan:
+        """Solve from `q` and the joint velocities in `v` (nv) at time `t`, toward the base attitude `goal_R`
+        (`anchor`: for a new goal, the attitude halfway along the way to turn, default the shortest way's)."""
+        s, P, m = self.settings, self.planned, len(self.planned)
+        R = pin.Quaternion(q[3:7]).normalized().matrix()
+        new_goal = self._set_goal(R, np.asarray(goal_R, dtype=float), anchor)
+        theta, w = q[7 + P], v[6 + P]
+        warm_ok = warm is not None and warm.m == m
+        if warm_ok:
+            # The joints start where the previous plan's reference is now, when the robot is close to it: the QP's
+            # velocity carries its pull back onto the reference (k_track times the lag), and a double integrator
+            # rolled out from that velocity drifts over the horizon; the attitude is always the measured one.
+            _, theta_ref, w_ref, _ = warm.state_at(t)
+            if np.max(np.abs(theta_ref - theta)) <= s.resync_lag:
+                theta, w = theta_ref, w_ref
+        x0 = np.concatenate([pin.log3(self.R_ref.T @ R), theta, w])
+        N, h = s.knots, s.knot_dt
+        if warm_ok:
+            # The previous plan from the new start time, under its own feedback: rolled out from x0 it stays near
+            # the path that plan found (the shifted controls alone drift from a start off that path, and a few
+            # iterations do not bring a guess back out of the capsules).
+            us, xs, K = warm.policy(t, N, h, self.R_ref)
+        else:
+            # From a moving start, a guess that brings the joints to rest where they are (zero accelerations would
+            # carry them on at their speed for the whole horizon).
+            us, xs, K = np.zeros((N, m)), np.repeat(np.concatenate([x0[:3 + m], np.zeros(m)])[None], N, axis=0), \
+                np.zeros((N, m, self.nx))
+            K[:, :, 3 + m:] = np.eye(m) / s.brake_s
+        iterations = s.max_iterations if not warm_ok else (s.switch_iterations if new_goal else s.warm_iterations)
+        start = time.perf_counter()
+        xs, us, K, it, cost, status, d_knots = self._solve(x0, us, xs, K, iterations,
+                                                           np.ascontiguousarray(q[7:], dtype=float))
+        elapsed = time.perf_counter() - start
+        if not (np.isfinite(xs).all() and np.isfinite(us).all()):
+            status = "failed"
+        return self._make_plan(t, q, xs, us, K, elapsed, status, it, cost, d_knots)
+
+    def _make_plan(self, t, q, xs, us, K, elapsed, status, iterations, cost, d_knots) -> Plan:
+        attitudes = np.array([self.R_ref @ pin.exp3(x[:3]) for x in xs]) if status != "failed" else \
+            np.repeat(self.R_ref[None], len(xs), axis=0)
+        errors = np.array([np.linalg.norm(pin.log3(self._goal.T @ Rk)) for Rk in attitudes])
+        outside = np.flatnonzero(errors >= np.radians(1.0))
+        if len(outside) == 0:
+            ttt = 0.0
+        elif outside[-1] + 1 < len(errors):
+            ttt = (outside[-1] + 1) * self.settings.knot_dt
+        else:
+            ttt = None
+        d_min = float(np.min(d_knots))
+        if status != "failed" and d_min < self.d_unsafe:
+            status = "unsafe"
+        return Plan(t0=t, knot_dt=self.settings.knot_dt, planned=self.planned, q_held=q[7:].copy(), xs=xs, us=us,
+                    R_ref=self.R_ref.copy(), R_goal=self._goal.copy(), attitudes=attitudes, errors=errors,
+                    min_distance=d_min, time_to_target_s=ttt, solve_time_s=elapsed, iterations=int(iterations),
+                    status=status, cost=float(cost), K=K)

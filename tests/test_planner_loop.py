@@ -1,0 +1,137 @@
+"""The planner in the rig (planner = "mpc"): a run through `orbit-teleop run`, a late or failed solve that falls
+back and says so, a changed target that re-plans at once, the scenario key's checks, and "none"."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from app.cli import main as cli_main
+from app.config.errors import ConfigError
+from app.config.scenario import load_scenario
+from app.planner.closed_loop import PlanningController
+from app.rig import Rig, scenario_goals
+
+BASE = "sweeps/bases/g1_base_orientation.toml"
+# A short horizon: each solve a few milliseconds.
+FAST = ['planner="mpc"', "mpc.horizon_s=1.5", "mpc.max_iterations=20", "mpc.warm_iterations=3"]
+
+
+class Scripted:
+    """A plan source that spoils chosen requests (by their count from 1): "failed" plans, or "late" (none)."""
+
+    def __init__(self, inner, spoiled: dict[int, str]):
+        self.inner, self.spoiled, self.requests = inner, spoiled, 0
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def request(self, req) -> None:
+        self.requests += 1
+        self.inner.request(req)
+
+    def take(self):
+        plan = self.inner.take()
+        how = self.spoiled.get(self.requests)
+        if how == "late":
+            return None
+        return dataclasses.replace(plan, status="failed") if how == "failed" else plan
+
+
+def _rig(*overrides: str) -> Rig:
+    scenario = load_scenario(BASE, [*FAST, "duration_s=3.0", "target.base_rpy_deg=[80.0, 0.0, 0.0]", *overrides])
+    rig = Rig(scenario)
+    assert isinstance(rig.controller, PlanningController)
+    return rig
+
+
+def _start(rig: Rig) -> None:
+    goal = scenario_goals(rig.scenario, rig.world)[0][1]
+    rig.set_goal(goal.value, goal.waypoints)
+
+
+@pytest.mark.parametrize("how", ["failed", "late"])
+def test_a_failed_or_late_solve_keeps_the_plan_then_falls_back_to_the_strokes(how):
+    rig = _rig()
+    c = rig.controller
+    c.source = Scripted(c.source, {k: how for k in range(2, 6)})  # requests 2-5 of every 10 steps
+    _start(rig)
+    seen = []
+    for _ in range(70):
+        rig.step()
+        s = c.status
+        seen.append((s.state, s.reason, s.plan_age))
+    per_period = seen[::10]  # the state right after each request
+    assert per_period[0] == ("tracking", "", 0)
+    assert per_period[1:4] == [("stale", how, 1), ("stale", how, 2), ("stale", how, 3)]
+    assert per_period[4][:2] == ("fallback", how)  # beyond max_plan_age = 3: today's strokes run
+    assert per_period[5] == ("tracking", "", 0)  # the next solve that succeeds is tracked again
+    summary = c.planner_summary()
+    assert summary["planner_steps"]["fallback"] == 10 and summary["planner_steps"]["stale"] == 30
+    assert (summary["planner_late"] == 4) == (how == "late")
+    assert (summary["planner_statuses"].get("failed", 0) == 4) == (how == "failed")
+
+
+def test_a_changed_target_replans_at_once():
+    rig = _rig()
+    c = rig.controller
+    _start(rig)
+    for _ in range(25):
+        rig.step()
+    solves = len(c.solve_times)
+    goal = rig.world.R0 @ pin.exp3(np.radians(60.0) * np.array([0.0, -1.0, 0.0]))  # another turn entirely
+    rig.set_goal(goal)
+    rig.step()
+    assert len(c.solve_times) == solves + 1  # step 25 is not a multiple of replan_steps: solved for the change
+    assert np.allclose(c.tracker.plan.R_goal, goal) and c.tracker.plan.t0 == pytest.approx(0.25)
+    assert c.status.state == "tracking"
+
+
+def test_a_run_with_the_planner_through_the_command_line(tmp_path):
+    out = tmp_path / "run"
+    sets = [*FAST, "duration_s=2.5", "target.base_rpy_deg=[0.0, 0.0, 60.0]", 'core="python"']
+    assert cli_main(["run", BASE, *(a for s in sets for a in ("--set", s)), "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["final_orientation_error_deg"] < 1.0
+    assert max(s["max_integrated_angular_momentum"], s["max_integrated_linear_momentum"]) <= 1e-6
+    assert s["joint_limit_violations"] == s["velocity_limit_violations"] == s["acceleration_limit_violations"] == 0
+    assert s["min_capsule_distance_all_pairs_m"] >= s["safety_margin_m"] - 1e-3
+
+
+def test_the_summary_carries_the_solve_statistics(tmp_path):
+    out = tmp_path / "run"
+    sets = [*FAST, "duration_s=0.5", "target.base_rpy_deg=[0.0, 0.0, 30.0]"]
+    assert cli_main(["run", BASE, *(a for s in sets for a in ("--set", s)), "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    tracked = s["planner_steps"]["tracking"]  # then the one-shot task finishes: no more solves
+    assert s["planner"] == "mpc" and 0 < tracked < s["steps"]
+    assert s["planner_solves"] == -(-tracked // 10) and s["planner_statuses"] == {"ok": s["planner_solves"]}
+    assert s["planner_solve_ms_median"] > 0.0 and s["planner_iterations_max"] <= 20
+
+
+def test_planner_key_is_checked_naming_it():
+    cases = {'planner="mpc", controller="placo"': "planner", 'planner="fast"': "planner", "mpc.knots=3": "mpc.knots",
+             'mpc.model="gpu"': "mpc.model", "mpc.max_plan_age=-1": "mpc.max_plan_age"}
+    for text, key in cases.items():
+        with pytest.raises(ConfigError) as e:
+            load_scenario(BASE, [part.strip() for part in text.split(", ")])
+        assert e.value.key == key
+    with pytest.raises(ConfigError) as e:
+        load_scenario("scenarios/g1_vs_pan25_tilt10.toml", ['planner="mpc"'])
+    assert e.value.key == "planner"
+    assert load_scenario(BASE).planner == "strokes"
+
+
+def test_planner_none_runs_the_one_shot_task_alone():
+    scenario = load_scenario("scenarios/g1_reorient_pitch_180.toml", ['planner="none"', "duration_s=1.0"])
+    rig = Rig(scenario)
+    goal = scenario_goals(scenario, rig.world)[0][1]
+    rig.set_goal(goal.value, goal.waypoints)
+    for _ in range(100):
+        rig.step()
+        assert not rig.controller.stroking
+    assert rig.controller.plan.strokes == []
