@@ -152,6 +152,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="time the dynamic simulation and the rendered camera instead (frames/s, x real time)")
     bench.add_argument("--sweep", action="store_true",
                        help="time a 20-variant sweep on Ray with 1 and 2 workers instead (speedup, Ray's overhead)")
+    bench.add_argument("--mpc", action="store_true",
+                       help="time the MPC planner's solves instead (per replan over three large turns: ms, "
+                            "iterations)")
     bench.add_argument("--seconds", type=float, default=None,
                        help="with --loop, --dynamics or --headless: simulated seconds per run (default 10; "
                             "20 with --headless)")

@@ -14,10 +14,19 @@ def rounds_option(given: int | None, default: int) -> int:
     return default if given is None else given
 
 
+def mpc_line(report: dict) -> str:
+    return (f"MPC planner: {report['replans']} replans, solve {report['solve_ms_median']:.2f} ms median, "
+            f"{report['solve_ms_p99']:.2f} ms p99 ({report['replan_rate_hz_at_p99']:.0f} Hz at p99), "
+            f"{report['iterations_median']:.0f} iterations median")
+
+
 def bench_command(args) -> int:
     """Runs the benchmark the options name (the step by default) and prints its JSON report with `--json`."""
     from app.config.robot import load_robot_config
 
+    chosen = [name for name in ("loop", "dynamics", "sweep", "headless", "mpc") if getattr(args, name)]
+    if len(chosen) > 1:
+        raise ConfigError(f"--{chosen[1]}", f"one benchmark at a time: --{chosen[0]} is given too")
     if args.set and args.sweep:
         raise ConfigError("--set", "bench --sweep times its own 20 variants: --set applies to the other benchmarks")
     if args.python_sim and not args.headless:
@@ -30,7 +39,13 @@ def bench_command(args) -> int:
     given = args.seconds
     default_seconds = 20.0 if args.headless else 10.0
     args.seconds = default_seconds if given is None else given
-    if args.dynamics:
+    if args.mpc:
+        from app.bench.mpc import run_mpc_benchmark
+
+        report = run_mpc_benchmark(overrides=args.set)
+        if not args.json:
+            print(mpc_line(report))
+    elif args.dynamics:
         from app.bench.dynamics import run_dynamics_benchmark
 
         load_robot_config(args.robot)
