@@ -135,3 +135,42 @@ def test_planner_none_runs_the_one_shot_task_alone():
         rig.step()
         assert not rig.controller.stroking
     assert rig.controller.plan.strokes == []
+
+
+def test_bench_mpc_reports_the_solves_per_replan(capsys):
+    sets = ["duration_s=0.4", "mpc.horizon_s=1.5", "mpc.max_iterations=20", "mpc.warm_iterations=3"]
+    assert cli_main(["bench", "--mpc", "--json", *(a for s in sets for a in ("--set", s))]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert set(report["runs"]) == {"pitch_180", "roll_180", "+x_90"}
+    assert report["replans"] == sum(r["replans"] for r in report["runs"].values()) >= 3
+    assert 0.0 < report["solve_ms_median"] <= report["solve_ms_p99"] <= report["solve_ms_max"]
+    assert 1 <= report["iterations_median"] <= 20
+    assert cli_main(["bench", "--mpc", "--loop"]) == 2
+    assert "--mpc: one benchmark at a time: --loop is given too" in capsys.readouterr().err
+
+
+def test_a_live_session_refuses_the_mpc_planner_naming_it():
+    """Until the planner has its own process, a live loop would solve in its step: refused, not slowed."""
+    from app.server.session import TeleopSession, default_scenario
+
+    with pytest.raises(ConfigError) as e:
+        TeleopSession(default_scenario("g1", ['planner="mpc"']))
+    assert e.value.key == "planner" and "headless" in str(e.value)
+    session = TeleopSession(default_scenario("g1", []))
+    with pytest.raises(ConfigError):
+        session.load(load_scenario(BASE, ['planner="mpc"']))
+    assert session.scenario.planner == "strokes"  # the session goes on with what it had
+    session.rig.close()
+
+
+def test_a_recorded_mpc_run_re_runs_bit_for_bit(tmp_path):
+    """Headless, the plans are solved in the step: the same solves again on replay, the same steps."""
+    from app.record.mcap_file import read_recording
+    from app.verify import verify
+
+    sets = [*FAST, "duration_s=1.0", "target.base_rpy_deg=[0.0, 0.0, 120.0]"]
+    rec = tmp_path / "mpc.mcap"
+    assert cli_main(["run", BASE, *(a for s in sets for a in ("--set", s)), "--record", str(rec),
+                     "--out", str(tmp_path / "run")]) == 0
+    result = verify(read_recording(rec))
+    assert result.identical and result.steps_replayed == 100, result.describe()

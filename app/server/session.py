@@ -75,6 +75,10 @@ class TeleopSession:
         if scenario.robot != self.robot.config.name:
             raise ConfigError("robot", f"the scenario is for {scenario.robot!r}, this session runs "
                                        f"{self.robot.config.name!r}", scenario.source)
+        if scenario.planner == "mpc":
+            raise ConfigError("planner", 'planner = "mpc" runs headless only (run, sweep): in a live session its '
+                                         "solves would stall the control loop, and the planner process beside the "
+                                         'loop is not built yet; use "strokes"', scenario.source)
         rig = Rig(scenario, self.robot, self.limits)
         try:
             goals = scenario_goals(scenario, rig.world) if use_target else []
