@@ -62,7 +62,7 @@ class PlannerSettings:
     max_iterations: int = 50  # per solve from a cold start
     warm_iterations: int = 6  # per replan, warm-started from the shifted previous plan
     switch_iterations: int = 50  # for a new goal (a waypoint passed, a changed target), warm-started as a replan
-    w_attitude: float = 10.0  # running attitude error (log3), pulls the turn early: a time-optimal surrogate
+    w_attitude: float = 60.0  # running attitude error (log3), pulls the turn early: a time-optimal surrogate
     w_attitude_terminal: float = 200.0
     w_accel: float = 1e-3  # joint accelerations (the control)
     w_velocity: float = 1e-2  # joint velocities
@@ -71,7 +71,7 @@ class PlannerSettings:
     w_limits: float = 1e4  # joint position beyond its range (with the robot's margin)
     w_speed: float = 1e4  # joint speed beyond `speed_fraction` v_max
     w_collision: float = 1e5  # a capsule pair closer than d_s + clearance
-    clearance: float = 0.01  # m, kept beyond d_s in the plan, for the tracking QP's dampers
+    clearance: float = 0.02  # m, kept beyond d_s in the plan, for the tracking QP's dampers
     speed_fraction: float = 0.95  # of v_max, planned
     accel_fraction: float = 0.95  # of a_max: the solver's box bound on the control
     finish_angle: float = 0.05  # rad: within this of the goal the one-shot task finishes (0: the plan holds)

@@ -6,9 +6,9 @@
 - The best closed loop under all the limits: a loop must come back to where it started, so it turns by the
   curvature of the momentum map it encloses, not by the instantaneous rate. The optimised loops of the gait library
   (every limit and capsule pair enforced; `orbit-teleop gaits`) give the rate per body axis; the planner's own rate
-  is measured on the single turns (`python -m app.planner.measure turns`).
+  is measured on the single turns (`python -m app.bench.mpc turns`).
 
-    python -m app.planner.measure rates
+    python -m app.bench.mpc rates
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def loop_rates(robot) -> dict[str, float]:
     return {g.name: float(g.rotation[g.axis] / g.period) for g in load_library(robot)}
 
 
-def main(settings=None, robots: tuple[str, ...] = ("g1", "talos")) -> int:
+def main(robots: tuple[str, ...] = ("g1", "talos")) -> int:
     out = {}
     for name in robots:
         robot = RobotModel.load(name)
