@@ -105,12 +105,23 @@ class DelegatingController:
 
     def reset(self, q, features=None) -> None:
         self.core.reset(q, features)
+        self._seeded()
+        self._restart()
 
     def seed_targets(self, q, features=None) -> None:
         self.core.seed_targets(q, features)
+        self._seeded()
 
     def set_mode(self, mode, q, features=None) -> None:
         self.core.set_mode(mode, q, features)
+        self._seeded()
+        self._restart()
+
+    def _seeded(self) -> None:
+        """The core's targets were seeded where the robot is: a wrapper's own goal follows them."""
+
+    def _restart(self) -> None:
+        """The run starts afresh (a reset, a new mode): a wrapper drops what it planned."""
 
     def set_orientation_target(self, R_des) -> None:
         self.core.set_orientation_target(R_des)

@@ -102,19 +102,8 @@ class ReorientingController(DelegatingController):
         self._t = 0.0
         self._steps = 0
 
-    def reset(self, q, features=None) -> None:
-        super().reset(q, features)
-        self._seeded()
+    def _restart(self) -> None:
         self._reset_plan()
-
-    def set_mode(self, mode, q, features=None) -> None:
-        super().set_mode(mode, q, features)
-        self._seeded()
-        self._reset_plan()
-
-    def seed_targets(self, q, features=None) -> None:
-        super().seed_targets(q, features)
-        self._seeded()
 
     def _seeded(self) -> None:
         """The core's targets were seeded where the robot is: so is the goal."""
