@@ -76,6 +76,41 @@ def test_a_failed_or_late_solve_keeps_the_plan_then_falls_back_to_the_strokes(ho
     assert (summary["planner_statuses"].get("failed", 0) == 4) == (how == "failed")
 
 
+class Frozen(Scripted):
+    """Plans that hold the joints where each starts: they track, and the base goes nowhere."""
+
+    def take(self):
+        plan = self.inner.take()
+        held = np.repeat(plan.xs[:1], len(plan.xs), axis=0)
+        held[:, 3 + plan.m:] = 0.0
+        return dataclasses.replace(plan, xs=held, us=np.zeros_like(plan.us), K=None)
+
+
+def test_plans_that_make_no_progress_are_planned_afresh_then_handed_to_the_strokes():
+    rig = _rig("mpc.stall_s=0.5")
+    c = rig.controller
+    c.source = Frozen(c.source, {})
+    _start(rig)
+
+    def angle() -> float:
+        return np.linalg.norm(pin.log3(pin.Quaternion(rig.q[3:7]).matrix().T @ c._goal))
+
+    first = angle()
+    stalls = {}  # stall count -> (step, solves so far, angle)
+    for k in range(250):
+        rig.step()
+        stalls.setdefault(c.stalls, (k, len(c.solve_times), angle()))
+        if c.stalls < 2:
+            assert c.status.state == "tracking" and angle() > first - 0.02
+    (k1, solves1, _), (k2, solves2, at_stall) = stalls[1], stalls[2]
+    assert 50 <= k1 <= 60 and k1 + 50 <= k2 <= k1 + 60  # each time 0.5 s without 0.02 rad of progress
+    assert solves1 == stalls[0][1] + k1 // 10 + 1  # planned afresh at once, not at the next period
+    assert (c.status.state, c.status.reason, c.stalls) == ("fallback", "stalled", 2)
+    assert len(c.solve_times) == solves2  # no more solves for this target
+    assert angle() < at_stall - np.radians(10.0)  # the strokes turn it
+    assert c.planner_summary()["planner_stalls"] == 2
+
+
 def test_a_changed_target_replans_at_once():
     rig = _rig()
     c = rig.controller
@@ -174,3 +209,20 @@ def test_a_recorded_mpc_run_re_runs_bit_for_bit(tmp_path):
                      "--out", str(tmp_path / "run")]) == 0
     result = verify(read_recording(rec))
     assert result.identical and result.steps_replayed == 100, result.describe()
+
+
+def test_the_sweep_report_never_hides_an_unreached_attitude():
+    from app.bench.mpc import summarize
+
+    def run(t):
+        return {"time_to_within_1_deg_s": t, "min_capsule_distance_all_pairs_m": 0.0295, "joint_limit_violations": 0,
+                "velocity_limit_violations": 0, "acceleration_limit_violations": 0,
+                "max_integrated_angular_momentum": 1e-11, "max_integrated_linear_momentum": 1e-12}
+
+    times = [(1.0, 2.0), (2.0, 2.0), (3.0, None), (None, None), (2.5, 2.0)] + [(1.0, 1.0)] * 15
+    out = summarize([{"name": str(k), "mpc": run(a), "strokes": run(b)} for k, (a, b) in enumerate(times)])
+    assert out["mpc"]["reached"] == 19 and out["mpc"]["worst_s"] == float("inf")
+    assert out["mpc"]["p95_s"] == float("inf") and out["mpc"]["median_s"] == 1.0
+    assert out["ratio"]["worst"] == 1.25 and out["ratio"]["slower_than_1.1"] == 1
+    assert out["ratio"]["reached_by_neither"] == 1 and out["ratio"]["reached_by_mpc_only"] == 1
+    assert not out["bounds"]["worst_s <= 6.5"]["met"] and out["bounds"]["median_s <= 4.0"]["met"]

@@ -84,6 +84,12 @@ def _time(r: dict) -> float:
     return float("inf") if t is None or (isinstance(t, float) and np.isnan(t)) else float(t)
 
 
+def _percentile(times: np.ndarray, q: float) -> float:
+    """Linear between samples; with unreached attitudes (inf) among them, the sample at or above (inf when one is
+    unreached: a percentile never hides one)."""
+    return float(np.percentile(times, q, method="linear" if np.isfinite(times).all() else "higher"))
+
+
 def summarize(rows: list[dict], d_s: float = 0.03) -> dict:
     """Per planner: median / p95 / worst time to 1 deg, the closest all-pairs distance, limit violations and
     integrated momentum; the per-attitude ratio mpc / strokes; and the issue's bounds, met or missed by how much."""
@@ -93,8 +99,8 @@ def summarize(rows: list[dict], d_s: float = 0.03) -> dict:
         if not runs:
             continue
         times = np.array([_time(r) for r in runs])
-        out[name] = {"n": len(runs), "reached": int(np.isfinite(times).sum()), "median_s": float(np.median(times)),
-                     "p95_s": float(np.percentile(times, 95)), "worst_s": float(times.max()),
+        out[name] = {"n": len(runs), "reached": int(np.isfinite(times).sum()), "median_s": _percentile(times, 50),
+                     "p95_s": _percentile(times, 95), "worst_s": float(times.max()),
                      "min_all_pairs_m": float(min(r["min_capsule_distance_all_pairs_m"] for r in runs)),
                      "limit_violations": int(sum(r["joint_limit_violations"] + r["velocity_limit_violations"]
                                                  + r["acceleration_limit_violations"] for r in runs)),
@@ -102,10 +108,15 @@ def summarize(rows: list[dict], d_s: float = 0.03) -> dict:
                                                               r["max_integrated_linear_momentum"]) for r in runs))}
     both = [r for r in rows if "mpc" in r and "strokes" in r]
     if both:
-        ratio = np.array([_time(r["mpc"]) / max(_time(r["strokes"]), 1e-9) for r in both])
+        pairs = [(r, _time(r["mpc"]), _time(r["strokes"])) for r in both]
+        compared = [(r, tm / max(ts, 1e-9)) for r, tm, ts in pairs if np.isfinite(ts)]  # inf: mpc missed it
+        ratio = np.array([x for _, x in compared])
         worst = int(np.argmax(ratio))
+        neither = sum(bool(not np.isfinite(tm) and not np.isfinite(ts)) for _, tm, ts in pairs)
+        mpc_only = sum(bool(np.isfinite(tm) and not np.isfinite(ts)) for _, tm, ts in pairs)
         out["ratio"] = {"median": float(np.median(ratio)), "worst": float(ratio[worst]),
-                        "worst_attitude": both[worst].get("name"), "slower_than_1.1": int((ratio > 1.1).sum())}
+                        "worst_attitude": compared[worst][0].get("name"), "slower_than_1.1": int((ratio > 1.1).sum()),
+                        "reached_by_neither": neither, "reached_by_mpc_only": mpc_only}
     if "mpc" in out:
         m = out["mpc"]
         bounds = {"median_s <= 4.0": m["median_s"] - 4.0, "p95_s <= 6.0": m["p95_s"] - 6.0,

@@ -6,7 +6,9 @@ the newest plan that came back; at every step the `PlanTracker` hands the plan's
 task (level 1, the orientation task off) and the core's QP steps with every hard constraint in force (`A v = 0`,
 the dampers, the limits): the plan proposes, the QP guarantees. Within `finish_angle` of the goal the one-shot task
 finishes (orientation, then posture back to `q_d`). A late or failed solve keeps the last plan for up to
-`max_plan_age` replanning periods; then today's strokes run until a solve succeeds (`status` says which).
+`max_plan_age` replanning periods; then today's strokes run until a solve succeeds (`status` says which). Plans
+that bring the base no `stall_angle` closer to the target in `stall_s` are planned afresh once, then hand that
+target to the strokes.
 
 Plan sources: `InProcessPlans` solves at the request, in the control step (headless runs and sweeps: a run stays
 deterministic); a planner process beside a live loop is another source with the same two calls (`request`, `take`),
@@ -86,7 +88,7 @@ class PlannerStatus:
     """What the operator is shown of the planner, live."""
 
     state: str  # PlanTracker's: idle, tracking, stale, fallback; or finishing (the one-shot task)
-    reason: str  # why the last replan brought no new plan: "", "late", "failed", "unsafe"
+    reason: str  # why no new plan is tracked: "", "late", "failed", "unsafe", or "stalled" (no progress)
     solve_ms: float  # the last plan's solve time
     iterations: int
     time_to_target_s: float | None  # predicted, from now (None: not within the horizon)
@@ -110,6 +112,7 @@ class PlanningController(DelegatingController):
         self.statuses: dict[str, int] = {}
         self.state_steps: dict[str, int] = {}
         self.late = 0
+        self.stalls = 0
         self.plan_min_distance = np.inf
 
     def _reset_run(self) -> None:
@@ -118,6 +121,9 @@ class PlanningController(DelegatingController):
         self._steps = 0
         self._next_replan = 0  # the step of the next solve: every replan_steps, and at once for a new goal
         self._fallback = False
+        self._stalled = False  # the plans made no progress toward this target twice: the strokes take it
+        self._restarts = 0  # cold restarts of the plan for this target
+        self._progress = (np.inf, 0.0)  # (the least angle to the target so far, when it was reached)
         self.tracker.reset()
         self.source.reset()
 
@@ -131,19 +137,8 @@ class PlanningController(DelegatingController):
         return self.strokes.gaits
 
     # --- commands ----------------------------------------------------------------------------------------------
-    def reset(self, q, features=None) -> None:
-        super().reset(q, features)
-        self._seeded()
+    def _restart(self) -> None:
         self._reset_run()
-
-    def set_mode(self, mode, q, features=None) -> None:
-        super().set_mode(mode, q, features)
-        self._seeded()
-        self._reset_run()
-
-    def seed_targets(self, q, features=None) -> None:
-        super().seed_targets(q, features)
-        self._seeded()
 
     def _seeded(self) -> None:
         self._goal = self.orientation.R_des.copy()
@@ -159,6 +154,9 @@ class PlanningController(DelegatingController):
             self._waypoints = [np.asarray(R, dtype=float) for R in (waypoints or [])]
         if moved or waypoints is not None:
             self.finished = False
+            self._stalled = False
+            self._restarts = 0
+            self._progress = (np.inf, self._steps * self.settings.dt)
             self._next_replan = self._steps
         self._goal = R_des.copy()
 
@@ -176,6 +174,8 @@ class PlanningController(DelegatingController):
         self._steps += 1
         R = pin.Quaternion(q[3:7]).normalized().matrix()
         i, anchor = plan_goal(R, [*self._waypoints, self._goal])
+        if i > 0:
+            self._progress = (np.inf, t)  # a waypoint passed: progress is measured toward the next
         self._waypoints = self._waypoints[i:]  # those passed are dropped, as the strokes drop them
         target = self._waypoints[0] if self._waypoints else self._goal
         if not self._waypoints and _angle(R, self._goal) <= self.mpc.finish_angle:
@@ -184,13 +184,14 @@ class PlanningController(DelegatingController):
             strokes.set_orientation_target(self._goal, [])  # the strokes' own waypoints may lag behind
             strokes._finish(q)
             return strokes.step(q, features, hold)
-        if self._steps - 1 >= self._next_replan:
+        self._watch_progress(_angle(R, target), t)
+        if not self._stalled and self._steps - 1 >= self._next_replan:
             self._next_replan = self._steps - 1 + self.mpc.replan_steps
             self.source.request(PlanRequest(t, q.copy(), self.v_prev.copy(), target, self.tracker.plan, anchor))
             plan = self.source.take()
             self._record(plan)
             self.tracker.offer(plan)
-        if self.tracker.apply(strokes.core, t):
+        if not self._stalled and self.tracker.apply(strokes.core, t):
             if self._fallback:
                 self._leave_fallback()
             self._count(self.tracker.status)
@@ -202,6 +203,25 @@ class PlanningController(DelegatingController):
             self._leave_plan()
         self._count("fallback")
         return strokes.step(q, features, hold)
+
+    def _watch_progress(self, angle: float, t: float) -> None:
+        """The plans stalled (a local minimum of the plan, or limits the QP holds): the angle to the target came
+        no `mpc.stall_angle` closer in `mpc.stall_s`. The first time, the plan starts afresh (cold, its chart on
+        the shortest way from here); the second, the strokes take this target (until a new one)."""
+        best, since = self._progress
+        if angle < best - self.mpc.stall_angle or not np.isfinite(best):
+            self._progress = (angle, t)
+        elif self.mpc.stall_s > 0.0 and t - since > self.mpc.stall_s and not self._stalled:
+            self.stalls += 1
+            self.reason = "stalled"
+            if self._restarts == 0:  # once: planned afresh, cold, from a chart on the shortest way from here
+                self._restarts += 1
+                self.tracker.reset()
+                self.source.reset()
+                self._progress = (angle, t)
+                self._next_replan = self._steps - 1
+            else:
+                self._stalled = True
 
     def _leave_plan(self) -> None:
         """The stroke task was the plan's: the strokes plan afresh, from the one-shot task."""
@@ -245,6 +265,7 @@ class PlanningController(DelegatingController):
         st = np.array(self.solve_times) if self.solve_times else np.zeros(1)
         it = np.array(self.iterations) if self.iterations else np.zeros(1, dtype=int)
         return {"planner": "mpc", "planner_solves": len(self.solve_times), "planner_late": self.late,
+                "planner_stalls": self.stalls,
                 "planner_solve_ms_median": float(np.median(st) * 1e3),
                 "planner_solve_ms_p99": float(np.percentile(st, 99) * 1e3),
                 "planner_solve_ms_max": float(st.max() * 1e3),
