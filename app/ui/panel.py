@@ -16,7 +16,6 @@ from collections.abc import Callable
 
 import numpy as np
 import viser
-import viser.uplot as uplot
 
 from app.config.paths import ROOT
 from app.server import commands as cmd
@@ -216,13 +215,7 @@ class ClientPanel:
         self.load.on_click(_by_user(lambda e: self.preset.value in presets and send(
             cmd.LoadScenario(presets[self.preset.value]), client)))
         with gui.add_folder("Plots"):
-            self.plots = {plot.key: gui.add_uplot(
-                (np.zeros(2), np.zeros(2), np.ones(2)),
-                (uplot.Series(label="t (s)"), uplot.Series(label=plot.title, stroke="red"),
-                 uplot.Series(label="", stroke="rgba(0,0,0,0)", width=0, points={"show": False})),
-                title=plot.title, scales={"x": uplot.Scale(time=False), "y": uplot.Scale(auto=True)},
-                legend={"show": False}, aspect=2.0, visible=st.plot_visible(plot.key, None))
-                for plot in st.PLOTS}
+            self.plots = st.add_plots(gui, lambda key: st.plot_visible(key, None))
         self.help = gui.add_button("Help (docs/ui.md)", icon=viser.Icon.HELP,
                                    hint="how to drive the robot: this app's page of the documentation")
         self.help.on_click(_by_user(lambda e: self._show_help()))

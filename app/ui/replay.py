@@ -12,7 +12,6 @@ import time
 
 import numpy as np
 import pinocchio as pin
-import viser.uplot as uplot
 
 from app.model.capsules import CapsuleSet
 from app.model.frames import wxyz_from_rotation
@@ -25,7 +24,7 @@ from app.ui.access import Access, start_viser
 from app.ui.camera_view import CameraPanel, render_view
 from app.ui.capsule_view import CapsuleLayer
 from app.ui.robot_view import RobotView
-from app.ui.status import PLOTS, plot_data
+from app.ui.status import PLOTS, add_plots, plot_data
 from app.ui.world_view import add_camera_frustum, add_goal_frame, add_world, place_viewer
 
 REPLAY_STATUS = ("Recorded time (s)", "Run state", "Orientation error (deg)", "Feature error (normalized)",
@@ -74,13 +73,7 @@ class ReplayApp:
         with gui.add_folder("Status"):
             self.status = {name: gui.add_text(name, "", disabled=True) for name in REPLAY_STATUS}
         with gui.add_folder("Plots"):
-            self.plots = {plot.key: gui.add_uplot(
-                (np.zeros(2), np.zeros(2), np.ones(2)),
-                (uplot.Series(label="t (s)"), uplot.Series(label=plot.title, stroke="red"),
-                 uplot.Series(label="", stroke="rgba(0,0,0,0)", width=0, points={"show": False})),
-                title=plot.title, scales={"x": uplot.Scale(time=False), "y": uplot.Scale(auto=True)},
-                legend={"show": False}, aspect=2.0)
-                for plot in PLOTS}
+            self.plots = add_plots(gui)
         self._playing = False
         self._cursor = t0
         self._lock = threading.Lock()

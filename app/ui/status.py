@@ -59,6 +59,20 @@ PLOTS = (Plot("feature_error", "Feature error |s - s_d| (normalized)", 0.02, Tru
 PLOT_WINDOW_S = 20.0
 
 
+def add_plots(gui, visible=lambda key: True) -> dict:
+    """One uPlot per plot of PLOTS, keyed by its series (the live panel and the replay draw the same ones); the
+    third series is invisible: its values hold the y axis to the plot's smallest span."""
+    import viser.uplot as uplot
+
+    return {plot.key: gui.add_uplot(
+        (np.zeros(2), np.zeros(2), np.ones(2)),
+        (uplot.Series(label="t (s)"), uplot.Series(label=plot.title, stroke="red"),
+         uplot.Series(label="", stroke="rgba(0,0,0,0)", width=0, points={"show": False})),
+        title=plot.title, scales={"x": uplot.Scale(time=False), "y": uplot.Scale(auto=True)},
+        legend={"show": False}, aspect=2.0, visible=visible(plot.key))
+        for plot in PLOTS}
+
+
 def run_state(snap: Snapshot, fault: str = "") -> str:
     if fault:
         return "gone: " + fault
