@@ -78,7 +78,7 @@ class PlannerSettings:
     resync_lag: float = 0.05  # rad: a replan starts from the reference while the joints lag it by less
     brake_s: float = 0.2  # s: a plan with no previous one is guessed braking the joints at w / brake_s
     max_plan_age: int = 3  # replanning periods a plan may be used after a failed or late solve
-    stall_s: float = 2.0  # s without stall_angle of progress toward the target: the strokes take it (0: never)
+    stall_s: float = 2.0  # s without stall_angle of progress: planned afresh once, then the strokes (0: never)
     stall_angle: float = 0.02  # rad
     model: str = "compiled"  # PLANNER_MODELS
 
