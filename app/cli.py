@@ -55,7 +55,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from app.ui.serve import serve
 
     return serve(args.robot, args.scenario, args.host, args.port, args.speed, args.set, args.record_dir, args.token,
-                 args.no_token)
+                 args.no_token, args.control_idle)
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
@@ -180,6 +180,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--record-dir", metavar="DIR",
                        help="record the whole session to DIR/session-<time>.mcap (without it, the Record button "
                             "writes to ./sessions)")
+    serve.add_argument("--control-idle", type=float, default=60.0, metavar="SECONDS",
+                       help="an operator idle this long loses control to a browser that asked for it (default 60)")
     _token_options(serve)
     serve.set_defaults(func=_cmd_serve)
 

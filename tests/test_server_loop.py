@@ -240,10 +240,17 @@ def test_serve_refuses_bad_arguments_by_name():
     import sys
 
     for args, word in ((["--robot", "nosuchbot"], "nosuchbot"), (["--port", "70000"], "--port"),
-                       (["--speed", "0"], "speed"), (["--scenario", "missing.toml"], "missing.toml")):
+                       (["--speed", "0"], "speed"), (["--scenario", "missing.toml"], "missing.toml"),
+                       (["--control-idle", "0.5"], "--control-idle")):
         out = subprocess.run([sys.executable, "-m", "app.cli", "serve", *args], capture_output=True, text=True,
                              timeout=120)
         assert out.returncode == 2 and word in out.stderr, (args, out.stderr[-500:])
+
+
+def test_serve_control_idle_is_the_sessions_start_value():
+    session = LoopSpec(robot="g1", control_idle_s=5.0).build_session()
+    assert session.seat.idle_s == 5.0 and session.snapshot().control_idle_s == 5.0
+    session.rig.close()
 
 
 def test_a_scenario_with_another_dt_sets_the_loop_rate():

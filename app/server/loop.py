@@ -24,9 +24,9 @@ from app.server import commands as cmd
 from app.server.channel import LatestValue
 from app.server.child import run_loop
 from app.server.snapshot import Snapshot
-from app.server.spec import STARTUP_ID, LoopSpec, check_speed
+from app.server.spec import STARTUP_ID, LoopSpec, check_control_idle, check_speed
 
-__all__ = ["LoopProcess", "LoopSpec", "check_speed"]
+__all__ = ["LoopProcess", "LoopSpec", "check_control_idle", "check_speed"]
 
 
 class LoopProcess:

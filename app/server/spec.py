@@ -26,18 +26,25 @@ class LoopSpec:
     raise_priority: bool = True
     record_dir: str | None = None  # where StartRecording writes; None: recording off
     record_path: str | None = None  # record from the start into this file (its directory is the record dir)
+    control_idle_s: float = 60.0  # an operator idle this long loses control to a browser that asked for it
 
     def build_session(self):
         from app.config.scenario import load_scenario
-        from app.server.session import TeleopSession, default_scenario
+        from app.server.session import TargetLimits, TeleopSession, default_scenario
 
+        limits = TargetLimits(control_idle_s=check_control_idle(self.control_idle_s))
         if self.scenario is not None:
             scenario = load_scenario(self.scenario, list(self.overrides))
             if scenario.robot != self.robot:
                 raise ConfigError("--robot", f"{self.scenario} is a scenario for {scenario.robot!r}, not "
                                              f"{self.robot!r}")
-            return TeleopSession(scenario, use_scenario_target=True)
-        return TeleopSession(default_scenario(self.robot, list(self.overrides)))
+            return TeleopSession(scenario, limits=limits, use_scenario_target=True)
+        return TeleopSession(default_scenario(self.robot, list(self.overrides)), limits=limits)
+
+
+def check_control_idle(value) -> float:
+    """`serve --control-idle`: long enough that a pause to think keeps control, short enough to be reached."""
+    return check_float("--control-idle", value, positive=True, minimum=1.0, maximum=3600.0)
 
 
 def check_speed(value, error: type[InputError] = ConfigError) -> float:

@@ -155,12 +155,14 @@ def _announce(access: Access, host: str, what: str) -> None:
 
 
 def serve(robot: str, scenario: str | None, host: str, port: int, speed: float, overrides: list[str],
-          record_dir: str | None, token: str | None = None, no_token: bool = False) -> int:
+          record_dir: str | None, token: str | None = None, no_token: bool = False,
+          control_idle_s: float = 60.0) -> int:
     """`orbit-teleop serve`: the teleoperation app, recording into `record_dir` from the start if given."""
-    from app.server.loop import LoopSpec, check_speed
+    from app.server.loop import LoopSpec, check_control_idle, check_speed
     from app.ui.app import TeleopApp
 
     check_speed(speed)
+    check_control_idle(control_idle_s)
     check_port_free(host, port)
     access = choose_access(host, token, no_token)
     directory = Path(record_dir or "sessions").resolve()
@@ -172,7 +174,7 @@ def serve(robot: str, scenario: str | None, host: str, port: int, speed: float, 
         record_path = str(directory / recording_name(""))
         print(f"orbit-teleop: recording to {record_path}", file=sys.stderr)
     spec = LoopSpec(robot=robot, scenario=scenario, overrides=tuple(overrides), speed=speed,
-                    record_dir=str(directory), record_path=record_path)
+                    record_dir=str(directory), record_path=record_path, control_idle_s=control_idle_s)
     _announce(access, host, "the robot")
     print(f"orbit-teleop: starting {robot} ...", file=sys.stderr, flush=True)
     t0 = time.monotonic()
