@@ -145,6 +145,7 @@ def test_the_summary_carries_the_solve_statistics(tmp_path):
     tracked = s["planner_steps"]["tracking"]  # then the one-shot task finishes: no more solves
     assert s["planner"] == "mpc" and 0 < tracked < s["steps"]
     assert s["planner_solves"] == -(-tracked // 10) and s["planner_statuses"] == {"ok": s["planner_solves"]}
+    assert sum(s["planner_steps"].values()) == s["steps"]  # every step in one state, the finish's too
     assert s["planner_solve_ms_median"] > 0.0 and s["planner_iterations_max"] <= 20
 
 
@@ -182,6 +183,11 @@ def test_bench_mpc_reports_the_solves_per_replan(capsys):
     assert 1 <= report["iterations_median"] <= 20
     assert cli_main(["bench", "--mpc", "--loop"]) == 2
     assert "--mpc: one benchmark at a time: --loop is given too" in capsys.readouterr().err
+    for args, named in ((["--robot", "talos"], "--robot"), (["--rounds", "2"], "--rounds"),
+                        (["--seconds", "5"], "--seconds"), (["--set", 'planner="strokes"'], "--set planner"),
+                        (["--set", "mpc.finish_angle=3.2"], "no replan")):
+        assert cli_main(["bench", "--mpc", *args]) == 2, args
+        assert named in capsys.readouterr().err, args
 
 
 def test_a_live_session_refuses_the_mpc_planner_naming_it():
@@ -226,3 +232,5 @@ def test_the_sweep_report_never_hides_an_unreached_attitude():
     assert out["ratio"]["worst"] == 1.25 and out["ratio"]["slower_than_1.1"] == 1
     assert out["ratio"]["reached_by_neither"] == 1 and out["ratio"]["reached_by_mpc_only"] == 1
     assert not out["bounds"]["worst_s <= 6.5"]["met"] and out["bounds"]["median_s <= 4.0"]["met"]
+    none_by_strokes = summarize([{"name": "a", "mpc": run(3.0), "strokes": run(None)}])
+    assert none_by_strokes["ratio"]["reached_by_mpc_only"] == 1 and none_by_strokes["ratio"]["worst_attitude"] is None

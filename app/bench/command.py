@@ -42,6 +42,12 @@ def bench_command(args) -> int:
     if args.mpc:
         from app.bench.mpc import run_mpc_benchmark
 
+        unused = {"--robot": args.robot != "g1", "--seconds": given is not None, "--rounds": args.rounds is not None,
+                  "--set planner": any(s.split("=", 1)[0].strip() == "planner" for s in args.set)}
+        for option, is_given in unused.items():
+            if is_given:
+                raise ConfigError(option.split()[0], f"bench --mpc times G1's large turns with planner = \"mpc\": "
+                                                     f"{option} does not apply")
         report = run_mpc_benchmark(overrides=args.set)
         if not args.json:
             print(mpc_line(report))

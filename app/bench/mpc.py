@@ -71,6 +71,10 @@ def run_mpc_benchmark(overrides: list[str] = ()) -> dict:
         iterations += r["iterations"]
         runs[name] = {"time_to_within_1_deg_s": r["time_to_within_1_deg_s"], "replans": r["planner_solves"],
                       "solve_ms_median": r["planner_solve_ms_median"], "solve_ms_p99": r["planner_solve_ms_p99"]}
+    if not solves:
+        from app.config.errors import ConfigError
+
+        raise ConfigError("--set", f"no replan in the benchmark's turns with {list(overrides)}: nothing to time")
     st, it = np.array(solves) * 1e3, np.array(iterations)
     return {"machine": machine(), "replans": len(st), "solve_ms_median": float(np.median(st)),
             "solve_ms_p99": float(np.percentile(st, 99)), "solve_ms_max": float(st.max()),
@@ -110,12 +114,14 @@ def summarize(rows: list[dict], d_s: float = 0.03) -> dict:
     if both:
         pairs = [(r, _time(r["mpc"]), _time(r["strokes"])) for r in both]
         compared = [(r, tm / max(ts, 1e-9)) for r, tm, ts in pairs if np.isfinite(ts)]  # inf: mpc missed it
-        ratio = np.array([x for _, x in compared])
+        ratio = np.array([x for _, x in compared] or [np.nan])  # none: the strokes reached none to compare with
         worst = int(np.argmax(ratio))
         neither = sum(bool(not np.isfinite(tm) and not np.isfinite(ts)) for _, tm, ts in pairs)
         mpc_only = sum(bool(np.isfinite(tm) and not np.isfinite(ts)) for _, tm, ts in pairs)
-        out["ratio"] = {"median": float(np.median(ratio)), "worst": float(ratio[worst]),
-                        "worst_attitude": compared[worst][0].get("name"), "slower_than_1.1": int((ratio > 1.1).sum()),
+        out["ratio"] = {"median": float(np.median(ratio)) if compared else None,
+                        "worst": float(ratio[worst]) if compared else None,
+                        "worst_attitude": compared[worst][0].get("name") if compared else None,
+                        "slower_than_1.1": int((ratio > 1.1).sum()),
                         "reached_by_neither": neither, "reached_by_mpc_only": mpc_only}
     if "mpc" in out:
         m = out["mpc"]
@@ -124,7 +130,7 @@ def summarize(rows: list[dict], d_s: float = 0.03) -> dict:
                   "all pairs >= d_s - 1 mm": (d_s - 1e-3) - m["min_all_pairs_m"],
                   "0 limit violations": float(m["limit_violations"]),
                   "momentum <= 1e-6": m["max_integrated_momentum"] - 1e-6}
-        if "ratio" in out:
+        if "ratio" in out and out["ratio"]["worst"] is not None:
             bounds["no attitude > 10 % slower"] = out["ratio"]["worst"] - 1.1
         out["bounds"] = {k: {"met": v <= 0.0, "excess": max(0.0, float(v))} for k, v in bounds.items()}
     return out

@@ -168,6 +168,8 @@ class PlanningController(DelegatingController):
                 self._leave_plan()
                 self.tracker.reset()
                 self._next_replan = self._steps  # a plan from where the robot comes to rest
+            elif self.finished and self._steps and not hold:
+                self._count("finishing")
             return strokes.step(q, features, hold)
         dt = self.settings.dt
         t = self._steps * dt
@@ -207,7 +209,8 @@ class PlanningController(DelegatingController):
     def _watch_progress(self, angle: float, t: float) -> None:
         """The plans stalled (a local minimum of the plan, or limits the QP holds): the angle to the target came
         no `mpc.stall_angle` closer in `mpc.stall_s`. The first time, the plan starts afresh (cold, its chart on
-        the shortest way from here); the second, the strokes take this target (until a new one)."""
+        the shortest way from here; its solve, in the same step, sets `reason`); the second, the strokes take this
+        target (until a new one) and `reason` stays "stalled"."""
         best, since = self._progress
         if angle < best - self.mpc.stall_angle or not np.isfinite(best):
             self._progress = (angle, t)
