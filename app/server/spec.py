@@ -43,8 +43,10 @@ class LoopSpec:
 
 
 def check_control_idle(value) -> float:
-    """`serve --control-idle`: long enough that a pause to think keeps control, short enough to be reached."""
-    return check_float("--control-idle", value, positive=True, minimum=1.0, maximum=3600.0)
+    """`serve --control-idle`: the range the Settings field takes (a pause to think keeps control)."""
+    from app.server.control import IDLE_RANGE_S
+
+    return check_float("--control-idle", value, minimum=IDLE_RANGE_S[0], maximum=IDLE_RANGE_S[1])
 
 
 def check_speed(value, error: type[InputError] = ConfigError) -> float:
