@@ -46,6 +46,7 @@ bench: $(STAMP)
 	$(BIN)/orbit-teleop bench --loop
 	$(BIN)/orbit-teleop bench --dynamics
 	$(BIN)/orbit-teleop bench --sweep
+	$(BIN)/orbit-teleop bench --mpc
 
 # Refit the capsule model of a robot: make capsules ROBOT=g1 (review the diff, then commit it).
 ROBOT ?= g1
