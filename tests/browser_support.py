@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -103,6 +104,22 @@ def field(page, label: str):
 
 def status(page, label: str) -> str:
     return field(page, label).input_value()
+
+
+@contextmanager
+def replay_page(new_context, rec):
+    """A `ReplayApp` of `rec` and a page on it, loaded: (replay, page); the replay closed after."""
+    from app.ui.replay import ReplayApp
+    from app.ui.world_view import free_port
+
+    replay = ReplayApp(rec, port=free_port())
+    try:
+        page = new_context().new_page()
+        page.goto(replay.url)
+        page.get_by_role("button", name="Play").wait_for()
+        yield replay, page
+    finally:
+        replay.close()
 
 
 def wait_until(predicate, timeout: float = UI_TIMEOUT_S, what: str = "condition"):

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from app.ui.world_view import free_port
 from tests import browser_support
 from tests.browser_support import (
     ARTIFACTS,
     UI_TIMEOUT_MS,
     UI_TIMEOUT_S,
+    replay_page,
     status,
     wait_status,
     wait_unchanged,
@@ -33,17 +33,12 @@ def test_replay_a_recording_in_the_browser(new_context, tmp_path):
     app offers are the ones docs/ui.md describes."""
     from app.cli import main
     from app.record.mcap_file import read_recording
-    from app.ui.replay import ReplayApp
 
     path = tmp_path / "pitch.mcap"
     assert main(["run", "scenarios/g1_pitch_90.toml", "--out", str(tmp_path / "o"), "--quiet", "--set",
                  "duration_s=12", "--record", str(path)]) == 0
     rec = read_recording(path)
-    replay = ReplayApp(rec, port=free_port())
-    try:
-        pg = new_context().new_page()
-        pg.goto(replay.url)
-        pg.get_by_role("button", name="Play").wait_for()
+    with replay_page(new_context, rec) as (replay, pg):
         assert status(pg, "Recorded time (s)") == f"{rec.steps[0].t:.2f}"
         assert status(pg, "Feature error") == "-"
         pg.get_by_role("button", name="Play").click()
@@ -61,8 +56,6 @@ def test_replay_a_recording_in_the_browser(new_context, tmp_path):
         wait_status(pg, "Recorded time (s)", lambda v: v == f"{step.t:.2f}")
         assert status(pg, "Orientation error (deg)") == f"{np.degrees(step.orientation_error):.3f}"
         pg.screenshot(path=str(ARTIFACTS / "05_replay.png"))
-    finally:
-        replay.close()
     from app.ui.labels import MODE_LABELS
 
     docs = DOCS_UI.read_text()
@@ -72,21 +65,14 @@ def test_replay_a_recording_in_the_browser(new_context, tmp_path):
 def test_a_session_recorded_before_the_rig_replays_in_the_browser(new_context):
     """A recording of the code before the rig took the step (tests/data/before_rig): it still loads and plays."""
     from app.record.mcap_file import read_recording
-    from app.ui.replay import ReplayApp
 
     rec = read_recording(Path(__file__).parent / "data" / "before_rig" / "session_g1_yaw.mcap")
     assert rec.complete and rec.metadata["kind"] == "session"
-    replay = ReplayApp(rec, port=free_port())
-    try:
-        pg = new_context().new_page()
-        pg.goto(replay.url)
-        pg.get_by_role("button", name="Play").wait_for()
+    with replay_page(new_context, rec) as (replay, pg):
         assert status(pg, "Recorded time (s)") == f"{rec.steps[0].t:.2f}"
         pg.get_by_role("button", name="Play").click()
         wait_until(lambda: replay.shown_index == len(rec.steps) - 1, what="playing to the end")
         wait_status(pg, "Recorded time (s)", lambda v: v == f"{rec.steps[-1].t:.2f}")
-    finally:
-        replay.close()
 
 
 # The player's time field (the first input of its playback bar), NaN before it shows.

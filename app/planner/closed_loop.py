@@ -180,13 +180,14 @@ class PlanningController(DelegatingController):
             self._progress = (np.inf, t)  # a waypoint passed: progress is measured toward the next
         self._waypoints = self._waypoints[i:]  # those passed are dropped, as the strokes drop them
         target = self._waypoints[0] if self._waypoints else self._goal
-        if not self._waypoints and _angle(R, self._goal) <= self.mpc.finish_angle:
+        to_target = _angle(R, target)
+        if not self._waypoints and to_target <= self.mpc.finish_angle:
             self.finished = True
             self._count("finishing")
             strokes.set_orientation_target(self._goal, [])  # the strokes' own waypoints may lag behind
             strokes._finish(q)
             return strokes.step(q, features, hold)
-        self._watch_progress(_angle(R, target), t)
+        self._watch_progress(to_target, t)
         if not self._stalled and self._steps - 1 >= self._next_replan:
             self._next_replan = self._steps - 1 + self.mpc.replan_steps
             self.source.request(PlanRequest(t, q.copy(), self.v_prev.copy(), target, self.tracker.plan, anchor))

@@ -96,21 +96,25 @@ class ReorientAction(crocoddyl.ActionModelAbstract):
         Rx[3 + 5 * m:, 3:3 + m] = Jd * (d < b.d_min)[:, None]
         return Rx, Ru
 
+    def midpoint(self, x, u):
+        """`theta_m`, `w_m`: the knot's midpoint, where the base's turn is evaluated."""
+        _, theta, w = self.split(x)
+        h = self.h
+        return theta + w * (h / 2) + u * (h * h / 8), w + u * (h / 2)
+
     def step(self, x, u):
         """The next state, and what `step_derivatives` needs."""
         phi, theta, w = self.split(x)
         h = self.h
-        theta_m = theta + w * (h / 2) + u * (h * h / 8)
-        w_m = w + u * (h / 2)
+        theta_m, w_m = self.midpoint(x, u)
         Omega = h * self.kin.omega(theta_m, w_m)
         phi_next = pin.log3(pin.exp3(phi) @ pin.exp3(Omega))
         return np.concatenate([phi_next, theta + w * h + u * (h * h / 2), w + u * h])
 
     def step_derivatives(self, x, u):
-        phi, theta, w = self.split(x)
+        phi = x[:3]
         h, m = self.h, self.m
-        theta_m = theta + w * (h / 2) + u * (h * h / 8)
-        w_m = w + u * (h / 2)
+        theta_m, w_m = self.midpoint(x, u)
         omega, W_theta, W_w = self.kin.omega_derivatives(theta_m, w_m)
         Omega = h * omega
         D = pin.exp3(Omega)

@@ -200,14 +200,23 @@ std::shared_ptr<crocoddyl::ActionModelBase> ReorientAction::cloneAsADDouble() co
 }
 #endif
 
+void ReorientAction::midpoint(const Eigen::Ref<const Vector>& x, const Eigen::Ref<const Vector>& u,
+                              Vector& theta_m, Vector& w_m) const {
+  const Eigen::Index m = static_cast<Eigen::Index>(m_);
+  const double h = h_;
+  const auto theta = x.segment(3, m), w = x.tail(m);
+  theta_m = theta + w * (h / 2) + u * (h * h / 8);
+  w_m = w + u * (h / 2);
+}
+
 void ReorientAction::step(const Eigen::Ref<const Vector>& x, const Eigen::Ref<const Vector>& u,
                           Eigen::Ref<Vector> x_next) const {
   const Eigen::Index m = static_cast<Eigen::Index>(m_);
   const double h = h_;
   const auto phi = x.head<3>();
   const auto theta = x.segment(3, m), w = x.tail(m);
-  const Vector theta_m = theta + w * (h / 2) + u * (h * h / 8);
-  const Vector w_m = w + u * (h / 2);
+  Vector theta_m, w_m;
+  midpoint(x, u, theta_m, w_m);
   const Vector3 Omega = h * s_->kin->omega(theta_m, w_m);
   x_next.head<3>() = pinocchio::log3(Matrix3(pinocchio::exp3(phi) * pinocchio::exp3(Omega)));
   x_next.segment(3, m) = theta + w * h + u * (h * h / 2);
@@ -322,9 +331,8 @@ void ReorientAction::calcDiff(const std::shared_ptr<Data>& data, const Eigen::Re
   const Eigen::Index m = static_cast<Eigen::Index>(m_);
   const double h = h_;
   const auto phi = x.head<3>();
-  const auto theta = x.segment(3, m), w = x.tail(m);
-  const Vector theta_m = theta + w * (h / 2) + u * (h * h / 8);
-  const Vector w_m = w + u * (h / 2);
+  Vector theta_m, w_m;
+  midpoint(x, u, theta_m, w_m);
   Vector3 omega;
   Eigen::Matrix<double, 3, Eigen::Dynamic> W_theta(3, m), W_w(3, m);
   s_->kin->omega_derivatives(theta_m, w_m, omega, W_theta, W_w);

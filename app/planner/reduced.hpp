@@ -116,6 +116,9 @@ class ReorientAction : public crocoddyl::ActionModelAbstractTpl<double> {
 
  private:
   double cost(const Eigen::Ref<const Vector>& x, const Vector* u) const;
+  // The knot's midpoint, where the base's turn is evaluated: theta_m, w_m.
+  void midpoint(const Eigen::Ref<const Vector>& x, const Eigen::Ref<const Vector>& u, Vector& theta_m,
+                Vector& w_m) const;
   void cost_derivatives(const std::shared_ptr<Data>& data, const Eigen::Ref<const Vector>& x, const Vector* u) const;
 
   std::shared_ptr<Shared> s_;
