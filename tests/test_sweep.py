@@ -260,10 +260,22 @@ def ray_cluster(tmp_path_factory):
 def cluster_sweep(ray_cluster):
     """The 30-variant sweep on the cluster; once the second node has finished some variants, it is killed."""
     tmp = ray_cluster["root"]
+    node2 = ray_cluster["nodes"][1]
+    # Node 2 starts its worker on demand, and on a busy machine the head can finish a short sweep alone before it
+    # is up: small sweeps first, until node 2 has run a variant (its worker then stays, within Ray's soft limit).
+    warm = write_sweep(tmp, SWEEP_30.replace("count = 15", "count = 2"), name="warm.toml")
+    for attempt in range(10):
+        w = cli("sweep", str(warm), "--out", str(tmp / f"warm{attempt}"), "--address", ray_cluster["address"],
+                env=ray_cluster["env"])
+        _, err = w.communicate(timeout=300)
+        assert w.returncode == 0, err
+        if any(r["worker"]["session"] == node2.proc.pid for r in done_records(tmp / f"warm{attempt}")):
+            break
+    else:
+        pytest.fail("node 2 ran no variant of ten warm-up sweeps")
     path = write_sweep(tmp, SWEEP_30)
     out = tmp / "cluster"
     p = cli("sweep", str(path), "--out", str(out), "--address", ray_cluster["address"], env=ray_cluster["env"])
-    node2 = ray_cluster["nodes"][1]
     try:
         wait_for(lambda: p.poll() is not None or sum(r["worker"]["session"] == node2.proc.pid
                                                      for r in done_records(out)) >= 3, 300, "node 2's results")
