@@ -203,7 +203,9 @@ class TestLiveApp:
         """Issue 19, 2: Stop brakes, the run state says stopped (not paused), and the target fields show where the
         robot came to rest."""
         take_control(app, page)
-        type_in(page, "Target yaw (deg)", "-120")  # a turn of several seconds, with strokes
+        # A turn of several seconds with strokes (the long way round, through waypoints), so that Stop lands on the
+        # way even when a slow machine's browser takes seconds to send it: its goal's yaw is +60 deg.
+        type_in(page, "Target yaw (deg)", "-300")
         page.get_by_role("button", name="Start").click()
         app.loop.wait_for(lambda s: s.run_state == "running" and np.max(np.abs(s.v[6:])) > 0.05, timeout=UI_TIMEOUT_S)
         page.get_by_role("button", name="Stop", exact=True).click()
@@ -212,7 +214,7 @@ class TestLiveApp:
         braked = float(re.search(r"after ([\d.]+) s of braking", s.stopped).group(1))
         assert braked > 0.0 and s.run_state == "paused", s.stopped
         rest = base_rpy_deg(s)
-        assert abs(rest[2] + 120.0) > 1.0, "stopped on the way, not at the goal"
+        assert abs(rest[2] - 60.0) > 1.0, "stopped on the way, not at the goal"
         wait_until(lambda: abs(float(status(page, "Target yaw (deg)")) - rest[2]) < 1e-3, what="yaw field at rest")
         np.testing.assert_allclose(goal_deg(app), rest, atol=1e-6)
         assert float(status(page, "Orientation error (deg)")) < 1e-3
