@@ -7,6 +7,7 @@ falls more than `max_lag` periods behind it drops the debt instead of bursting t
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -15,6 +16,8 @@ from collections import deque
 import numpy as np
 
 from app.server.snapshot import LoopTiming
+
+STATS_EVERY_S = 0.1  # the loop's statistics are computed again at most this often
 
 
 class Ring:
@@ -63,6 +66,8 @@ class Pacer:
         self._sim_wall: deque[tuple[float, float]] = deque(maxlen=window)
         self.busy = Ring(window)  # whole session steps: advance, recording, publishing
         self.controller = Ring(window)  # the controller's step within them
+        self._timing: LoopTiming | None = None
+        self._timing_until = 0.0
 
     @property
     def period(self) -> float:
@@ -74,6 +79,7 @@ class Pacer:
 
     def restart(self) -> None:
         """After a pause: the next step is due now, and no period spans the pause."""
+        self._timing = None
         self.due = time.perf_counter()
         self._last_start = None
         self._sim_wall.clear()
@@ -92,6 +98,15 @@ class Pacer:
         self.busy.append(time.perf_counter() - started)
 
     def timing(self, rate_hz: float) -> LoopTiming:
+        """The statistics, computed again at most every STATS_EVERY_S: over a long window (a benchmark's 14000
+        periods) each computation takes half a 1 kHz period, and snapshots go out at 100 Hz."""
+        now = time.perf_counter()
+        if self._timing is None or now >= self._timing_until or self._timing.rate_hz != rate_hz:
+            self._timing = self._compute_timing(rate_hz)
+            self._timing_until = now + STATS_EVERY_S
+        return dataclasses.replace(self._timing)
+
+    def _compute_timing(self, rate_hz: float) -> LoopTiming:
         (p50, p99), (b50, b99) = median_p99_ms(self.periods), median_p99_ms(self.busy)
         c50, _ = median_p99_ms(self.controller)
         rtf = 0.0
@@ -103,6 +118,7 @@ class Pacer:
                           real_time_factor=rtf, step_ms_median=b50, step_ms_p99=b99, controller_ms_median=c50)
 
     def reset_stats(self) -> None:
+        self._timing = None
         self.periods.clear()
         self.late.clear()
         self.busy.clear()
