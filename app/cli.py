@@ -161,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override a scenario key of every run, e.g. --set 'core=\"python\"' (the step benchmark "
                             "then still sets each measurement's own core, solver and controller)")
-    bench.add_argument("--no-browser", action="store_true", help="with --loop: skip the runs with a browser")
+    bench.add_argument("--no-browser", action="store_true", help="with --loop or --mpc: no browser watching")
     bench.add_argument("--headless", action="store_true",
                        help="where a headless run's step time goes instead, by part (controller, simulation step, "
                             "momentum, bookkeeping, errors, the rest)")

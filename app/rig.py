@@ -20,6 +20,7 @@ servos on them (otherwise when somebody asks, at a display's rate), the target i
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -104,21 +105,23 @@ def scenario_goals(scenario: Scenario, world: BoardWorld) -> list[tuple[int, Goa
 
 
 def scenario_controller(name: str, robot: RobotModel, capsules: CapsuleSet, scenario: Scenario, mode: str,
-                        settings=None):
+                        settings=None, live: bool = False):
     """The controller `name` wrapped in the planner the scenario names (`planner`, its `[mpc]` settings); the MPC
-    planner keeps every non-adjacent pair apart, not only the controller's listed ones."""
+    planner keeps every non-adjacent pair apart, not only the controller's listed ones (`live`: it plans in a
+    process of its own)."""
     settings = settings or scenario.settings
     controller = make_controller(name, robot, capsules, settings, mode)
     all_pairs = None
     if scenario.planner == "mpc" and name == "hierarchy":
         all_pairs = CapsuleSet(robot.model, robot.config.capsules, non_adjacent_pairs(robot))
-    return with_planner(controller, robot, all_pairs, scenario.planner, scenario.mpc, settings.d_s)
+    return with_planner(controller, robot, all_pairs, scenario.planner, scenario.mpc, settings.d_s, live)
 
 
 class Rig:
     """The robot of one scenario, stepped. See the module's docstring."""
 
-    def __init__(self, scenario: Scenario, robot: RobotModel | None = None, rates: TargetRates | None = None):
+    def __init__(self, scenario: Scenario, robot: RobotModel | None = None, rates: TargetRates | None = None,
+                 live: bool = False):
         self.robot = robot or RobotModel.load(scenario.robot)
         if scenario.robot != self.robot.config.name:
             raise ConfigError("robot", f"the scenario is for {scenario.robot!r}, this rig runs "
@@ -131,7 +134,9 @@ class Rig:
         self.world = BoardWorld(self.robot, scenario.board.distance_m, scenario.board.size_m, self.robot.q_d)
         self.mode = scenario.mode
         self.controller_name = scenario.controller
-        self.controller = scenario_controller(scenario.controller, self.robot, self.capsules, scenario, scenario.mode)
+        self.live = live  # a live session's: the MPC planner solves beside the loop, not in its step
+        self.controller = scenario_controller(scenario.controller, self.robot, self.capsules, scenario, scenario.mode,
+                                              live=live)
         self._orientation_error = sim_core().orientation_error if scenario.core == "compiled" else orientation_error
         self.sim_name = scenario.sim
         self.sim = make_simulation(scenario.sim, self.robot, scenario.physics_dt, scenario.core)
@@ -207,7 +212,8 @@ class Rig:
         if is_orientation(self.mode):
             self.R_goal = goal
             self._waypoints = [np.asarray(R, dtype=float) for R in waypoints]
-            self._shaping = shaped and self.mode == "base_orientation" and not self._waypoints
+            self._shaping = shaped and self.mode == "base_orientation" and not self._waypoints and \
+                not getattr(self.controller, "plans_ahead", False)
             if not self._shaping:
                 self.R_cmd = goal.copy()
                 self._hand_orientation()
@@ -328,9 +334,16 @@ class Rig:
         self.seed_targets()
 
     def set_controller(self, name: str) -> None:
-        self.controller = scenario_controller(name, self.robot, self.capsules, self.scenario, self.mode, self.settings)
+        self._close_controller()
+        self.controller = scenario_controller(name, self.robot, self.capsules, self.scenario, self.mode, self.settings,
+                                              live=self.live)
         self.controller_name = name
         self.restart_at_rest()
+
+    def set_planner(self, name: str) -> None:
+        """The controller again, with the planner `name` (at rest; the scenario's other keys stay)."""
+        self.scenario = dataclasses.replace(self.scenario, planner=name)
+        self.set_controller(self.controller_name)
 
     def set_simulation(self, name: str) -> None:
         self.sim = make_simulation(name, self.robot, self.scenario.physics_dt, self.scenario.core)
@@ -346,5 +359,11 @@ class Rig:
         self.feature_source = name
         self._features_step = -1
 
+    def _close_controller(self) -> None:
+        close = getattr(self.controller, "close", None)  # a planner's process
+        if close is not None:
+            close()
+
     def close(self) -> None:
+        self._close_controller()
         self.camera.close()

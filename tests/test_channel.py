@@ -2,7 +2,7 @@
 
 import multiprocessing as mp
 
-from app.server.channel import LatestValue
+from app.ipc.channel import LatestValue
 
 
 def _write_many(name: str, count: int, started) -> None:

@@ -13,7 +13,7 @@ import pytest
 from app.cli import main as cli_main
 from app.config.errors import ConfigError
 from app.config.scenario import load_scenario
-from app.planner.closed_loop import PlanningController
+from app.planner.closed_loop import PlanningController, PlanSource
 from app.rig import Rig, scenario_goals
 
 BASE = "sweeps/bases/g1_base_orientation.toml"
@@ -21,25 +21,30 @@ BASE = "sweeps/bases/g1_base_orientation.toml"
 FAST = ['planner="mpc"', "mpc.horizon_s=1.5", "mpc.max_iterations=20", "mpc.warm_iterations=3"]
 
 
-class Scripted:
-    """A plan source that spoils chosen requests (by their count from 1): "failed" plans, or "late" (none)."""
+class Scripted(PlanSource):
+    """A plan source that spoils chosen requests (by their count from 1): "failed" plans, or "late": a planner
+    that stays busy, its plan never back, until `release`."""
 
     def __init__(self, inner, spoiled: dict[int, str]):
         self.inner, self.spoiled, self.requests = inner, spoiled, 0
+        self.busy = False
 
     def reset(self) -> None:
         self.inner.reset()
 
-    def request(self, req) -> None:
+    def request(self, req, urgent: bool = False) -> None:
         self.requests += 1
         self.inner.request(req)
+        self.busy = self.spoiled.get(self.requests) == "late"
+
+    def release(self) -> None:
+        self.busy = False
 
     def take(self):
         plan = self.inner.take()
-        how = self.spoiled.get(self.requests)
-        if how == "late":
+        if plan is None or self.busy:
             return None
-        return dataclasses.replace(plan, status="failed") if how == "failed" else plan
+        return dataclasses.replace(plan, status="failed") if self.spoiled.get(self.requests) == "failed" else plan
 
 
 def _rig(*overrides: str) -> Rig:
@@ -58,20 +63,26 @@ def _start(rig: Rig) -> None:
 def test_a_failed_or_late_solve_keeps_the_plan_then_falls_back_to_the_strokes(how):
     rig = _rig()
     c = rig.controller
-    c.source = Scripted(c.source, {k: how for k in range(2, 6)})  # requests 2-5 of every 10 steps
+    # failed: requests 2-5 of every 10 steps; late: request 2, whose plan does not come for 4 periods
+    c.source = Scripted(c.source, {k: how for k in (range(2, 6) if how == "failed" else [2])})
     _start(rig)
     seen = []
-    for _ in range(70):
+    for _ in range(80):
         rig.step()
         s = c.status
         seen.append((s.state, s.reason, s.plan_age))
-    per_period = seen[::10]  # the state right after each request
+        if c.late == 4:
+            c.source.release()
+    # the state right after each period's request; a late one is known late a period after it was sent
+    per_period = seen[10 if how == "late" else 0::10]
     assert per_period[0] == ("tracking", "", 0)
     assert per_period[1:4] == [("stale", how, 1), ("stale", how, 2), ("stale", how, 3)]
     assert per_period[4][:2] == ("fallback", how)  # beyond max_plan_age = 3: today's strokes run
     assert per_period[5] == ("tracking", "", 0)  # the next solve that succeeds is tracked again
     summary = c.planner_summary()
-    assert summary["planner_steps"]["fallback"] == 10 and summary["planner_steps"]["stale"] == 30
+    # a late plan's request is sent again as soon as the planner is free (the step after the release)
+    assert summary["planner_steps"]["fallback"] == (10 if how == "failed" else 1)
+    assert summary["planner_steps"]["stale"] == 30
     assert (summary["planner_late"] == 4) == (how == "late")
     assert (summary["planner_statuses"].get("failed", 0) == 4) == (how == "failed")
 
@@ -81,6 +92,8 @@ class Frozen(Scripted):
 
     def take(self):
         plan = self.inner.take()
+        if plan is None:
+            return None
         held = np.repeat(plan.xs[:1], len(plan.xs), axis=0)
         held[:, 3 + plan.m:] = 0.0
         return dataclasses.replace(plan, xs=held, us=np.zeros_like(plan.us), K=None)
@@ -175,12 +188,16 @@ def test_planner_none_runs_the_one_shot_task_alone():
 
 def test_bench_mpc_reports_the_solves_per_replan(capsys):
     sets = ["duration_s=0.4", "mpc.horizon_s=1.5", "mpc.max_iterations=20", "mpc.warm_iterations=3"]
-    assert cli_main(["bench", "--mpc", "--json", *(a for s in sets for a in ("--set", s))]) == 0
+    assert cli_main(["bench", "--mpc", "--json", "--no-browser", *(a for s in sets for a in ("--set", s))]) == 0
     report = json.loads(capsys.readouterr().out)
     assert set(report["runs"]) == {"pitch_180", "roll_180", "+x_90"}
     assert report["replans"] == sum(r["replans"] for r in report["runs"].values()) >= 3
     assert 0.0 < report["solve_ms_median"] <= report["solve_ms_p99"] <= report["solve_ms_max"]
     assert 1 <= report["iterations_median"] <= 20
+    live = report["live"]  # the planner beside the 1 kHz loop, 20 target changes
+    assert live["changes"] == len(live["switch_ms"]) == 20 and not live["browser"]
+    assert 0.0 < live["switch_ms_median"] <= live["switch_ms_p95"] <= live["switch_ms_max"]
+    assert live["replans"] > 20 and live["loop"]["dt_ms"] == 1.0 and live["loop"]["steps"] > 10_000
     assert cli_main(["bench", "--mpc", "--loop"]) == 2
     assert "--mpc: one benchmark at a time: --loop is given too" in capsys.readouterr().err
     for args, named in ((["--robot", "talos"], "--robot"), (["--rounds", "2"], "--rounds"),
@@ -188,20 +205,6 @@ def test_bench_mpc_reports_the_solves_per_replan(capsys):
                         (["--set", "mpc.finish_angle=3.2"], "no replan")):
         assert cli_main(["bench", "--mpc", *args]) == 2, args
         assert named in capsys.readouterr().err, args
-
-
-def test_a_live_session_refuses_the_mpc_planner_naming_it():
-    """Until the planner has its own process, a live loop would solve in its step: refused, not slowed."""
-    from app.server.session import TeleopSession, default_scenario
-
-    with pytest.raises(ConfigError) as e:
-        TeleopSession(default_scenario("g1", ['planner="mpc"']))
-    assert e.value.key == "planner" and "headless" in str(e.value)
-    session = TeleopSession(default_scenario("g1", []))
-    with pytest.raises(ConfigError):
-        session.load(load_scenario(BASE, ['planner="mpc"']))
-    assert session.scenario.planner == "strokes"  # the session goes on with what it had
-    session.rig.close()
 
 
 def test_a_recorded_mpc_run_re_runs_bit_for_bit(tmp_path):

@@ -130,7 +130,7 @@ def test_show_fault_says_the_robot_is_gone_and_disables_every_control():
     server = viser.ViserServer(port=free_port(), verbose=False)
     try:
         client = Client(server.gui)
-        panel = ClientPanel(client, lambda *a: None, {}, 4, RobotModel.load("g1").camera, lambda v: None)
+        panel = ClientPanel(client, lambda *a: None, {}, 4, RobotModel.load("g1").camera, lambda *a: None)
         panel.show_fault("The robot's loop stopped", "loop process died: SIGKILL")
         (title, body, kwargs), = client.notes
         assert (title, body) == ("The robot's loop stopped", "loop process died: SIGKILL")

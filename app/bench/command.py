@@ -15,9 +15,14 @@ def rounds_option(given: int | None, default: int) -> int:
 
 
 def mpc_line(report: dict) -> str:
+    live = report["live"]
     return (f"MPC planner: {report['replans']} replans, solve {report['solve_ms_median']:.2f} ms median, "
             f"{report['solve_ms_p99']:.2f} ms p99 ({report['replan_rate_hz_at_p99']:.0f} Hz at p99), "
-            f"{report['iterations_median']:.0f} iterations median")
+            f"{report['iterations_median']:.0f} iterations median; live beside the 1 kHz loop"
+            f"{' with a browser' if live['browser'] else ''}: {live['replan_rate_hz']:.1f} replans/s, a changed "
+            f"target's first plan after {live['switch_ms_p95']:.0f} ms p95, loop p99 "
+            f"{live['loop']['p99_over_dt']:.2f} dt, {live['loop']['overruns']} overruns of "
+            f"{live['loop']['window_steps']} steps")
 
 
 def bench_command(args) -> int:
@@ -49,6 +54,9 @@ def bench_command(args) -> int:
                 raise ConfigError(option.split()[0], f"bench --mpc times G1's large turns with planner = \"mpc\": "
                                                      f"{option} does not apply")
         report = run_mpc_benchmark(overrides=args.set)
+        from app.bench.mpc_live import run_live_benchmark
+
+        report["live"] = run_live_benchmark(overrides=args.set, browser=not args.no_browser)
         if not args.json:
             print(mpc_line(report))
     elif args.dynamics:

@@ -38,48 +38,67 @@ def _measure(rate_hz: float, browser: bool, seconds: float, robot: str, log, ove
     dt = 1.0 / rate_hz
     window = int(seconds * rate_hz)
     app = TeleopApp(LoopSpec(robot=robot, overrides=(*overrides, f"dt={dt}"), timing_window=window), port=free_port())
-    pw = chromium = None
     try:
-        if browser:
-            from playwright.sync_api import sync_playwright
+        with watching(app.url if browser else None):
+            return _measured(app, rate_hz, browser, seconds, window, log)
+    finally:
+        app.close()
 
-            from app.tools.browser import launch
 
-            pw = sync_playwright().start()
-            chromium = launch(pw)
-            page = chromium.new_page(viewport={"width": 1200, "height": 780})
-            page.goto(app.url)
-            page.get_by_role("button", name="Take control").wait_for(timeout=60_000)
-        loop = app.loop
-        loop.request(cmd.SetOrientationTarget((0.0, 0.0, np.radians(45.0))))
-        loop.request(cmd.Start())
-        time.sleep(1.0 + seconds)  # the statistics window holds the last `seconds`: the warm-up second drops out
-        s = loop.latest()
-        t = s.timing
-        out = {"rate_hz": rate_hz, "browser": browser, "dt_ms": 1e3 * dt,
-               "period_ms_median": t.period_ms_median, "period_ms_p99": t.period_ms_p99,
-               "p99_over_dt": t.period_ms_p99 / (1e3 * dt), "overruns": t.overruns,
-               "overrun_fraction": t.overruns / window, "window_steps": window,
-               "steps": s.steps, "real_time_factor": t.real_time_factor,
-               "session_step_ms_median": t.step_ms_median, "session_step_ms_p99": t.step_ms_p99,
-               "controller_step_ms_median": t.controller_ms_median,
-               "session_over_controller_step": t.step_ms_median / max(t.controller_ms_median, 1e-9),
-               "controller_step_ms_last": s.step_ms, "loop_priority": t.priority}
-        out["meets_target"] = meets_target(out)
-        out["lean_step"] = out["session_over_controller_step"] <= LEAN_STEP  # the rig adds at most one controller step
-        log(f"bench loop: {rate_hz:.0f} Hz, {'one browser' if browser else 'no browser'}: period median "
-            f"{t.period_ms_median:.3f} ms, p99 {t.period_ms_p99:.3f} ms ({out['p99_over_dt']:.2f} dt), "
-            f"{t.overruns} overruns ({100 * out['overrun_fraction']:.2f} %), real time x{t.real_time_factor:.3f}, "
-            f"session step median {t.step_ms_median:.3f} ms p99 {t.step_ms_p99:.3f} ms "
-            f"({out['session_over_controller_step']:.2f} x the controller's {t.controller_ms_median:.3f}), "
-            f"{t.priority}")
-        return out
+@contextlib.contextmanager
+def watching(url: str | None):
+    """One headless Chromium page on the app at `url` while the block runs (None: no browser)."""
+    if url is None:
+        yield
+        return
+    from playwright.sync_api import sync_playwright
+
+    from app.tools.browser import launch
+
+    pw = sync_playwright().start()
+    chromium = None
+    try:
+        chromium = launch(pw)
+        page = chromium.new_page(viewport={"width": 1200, "height": 780})
+        page.goto(url)
+        page.get_by_role("button", name="Take control").wait_for(timeout=60_000)
+        yield
     finally:
         if chromium is not None:
             chromium.close()
-        if pw is not None:
-            pw.stop()
-        app.close()
+        pw.stop()
+
+
+def _measured(app, rate_hz: float, browser: bool, seconds: float, window: int, log) -> dict:
+    loop = app.loop
+    loop.request(cmd.SetOrientationTarget((0.0, 0.0, np.radians(45.0))))
+    loop.request(cmd.Start())
+    time.sleep(1.0 + seconds)  # the statistics window holds the last `seconds`: the warm-up second drops out
+    out = {"rate_hz": rate_hz, "browser": browser, **loop_figures(loop.latest(), window)}
+    t = loop.latest().timing
+    log(f"bench loop: {rate_hz:.0f} Hz, {'one browser' if browser else 'no browser'}: period median "
+        f"{t.period_ms_median:.3f} ms, p99 {t.period_ms_p99:.3f} ms ({out['p99_over_dt']:.2f} dt), "
+        f"{t.overruns} overruns ({100 * out['overrun_fraction']:.2f} %), real time x{t.real_time_factor:.3f}, "
+        f"session step median {t.step_ms_median:.3f} ms p99 {t.step_ms_p99:.3f} ms "
+        f"({out['session_over_controller_step']:.2f} x the controller's {t.controller_ms_median:.3f}), "
+        f"{t.priority}")
+    return out
+
+
+def loop_figures(s, window: int) -> dict:
+    """The loop's own statistics over its last `window` periods (a snapshot's timing), against the targets."""
+    t, dt = s.timing, s.dt
+    out = {"dt_ms": 1e3 * dt, "period_ms_median": t.period_ms_median, "period_ms_p99": t.period_ms_p99,
+           "p99_over_dt": t.period_ms_p99 / (1e3 * dt), "overruns": t.overruns,
+           "overrun_fraction": t.overruns / window, "window_steps": window,
+           "steps": s.steps, "real_time_factor": t.real_time_factor,
+           "session_step_ms_median": t.step_ms_median, "session_step_ms_p99": t.step_ms_p99,
+           "controller_step_ms_median": t.controller_ms_median,
+           "session_over_controller_step": t.step_ms_median / max(t.controller_ms_median, 1e-9),
+           "controller_step_ms_last": s.step_ms, "loop_priority": t.priority}
+    out["meets_target"] = meets_target(out)
+    out["lean_step"] = out["session_over_controller_step"] <= LEAN_STEP  # the rig adds at most one controller step
+    return out
 
 
 def recording_cost(steps: int = 1500, robot: str = "g1") -> dict:

@@ -78,6 +78,11 @@ class PlannerSettings:
     resync_lag: float = 0.05  # rad: a replan starts from the reference while the joints lag it by less
     brake_s: float = 0.2  # s: a plan with no previous one is guessed braking the joints at w / brake_s
     max_plan_age: int = 3  # replanning periods a plan may be used after a failed or late solve
+    live_replan_s: float = 0.04  # s: live, a replan at most this often (the planner process's period)
+    live_chunk_iterations: int = 5  # live: iterations between two looks for a newer request (a new goal's
+    # plans are sent after each: its first comes back within ~20 ms)
+    live_init_reg: float = 1e-3  # live: FDDP's starting regularization for a new goal (its own, 1e-9, spends the
+    # first 8 iterations raising it: measured in docs/benchmarks.md)
     stall_s: float = 2.0  # s without stall_angle of progress: planned afresh once, then the strokes (0: never)
     stall_angle: float = 0.02  # rad
     model: str = "compiled"  # PLANNER_MODELS

@@ -96,9 +96,11 @@ struct PlannerCore {
   void set_held(Array1 q_joints) { shared->kin->set_held(vec(q_joints)); }
 
   // From x0, the guess rolled out under the policy u_k = clip(us_k - K_k (x_k - xs_k), +-a_limit) (K: knots*m x nx,
-  // zero for the controls alone): every FDDP iterate is a rollout. At most `iterations`: (xs, us, K, iterations,
-  // cost, converged, error, closest pair per knot); error "" unless the solver threw.
-  nb::tuple solve(Array1 x0, Array2 us_in, Array2 xs_in, Array2 K_in, int iterations, double th_stop) {
+  // zero for the controls alone): every FDDP iterate is a rollout. At most `iterations`, from the regularization
+  // `init_reg`: (xs, us, K, iterations, cost, converged, error, closest pair per knot, final regularization); error
+  // "" unless the solver threw.
+  nb::tuple solve(Array1 x0, Array2 us_in, Array2 xs_in, Array2 K_in, int iterations, double th_stop,
+                  double init_reg) {
     const std::size_t N = problem->get_T(), mm = m(), nxx = static_cast<std::size_t>(nx());
     if (us_in.shape(0) != N || us_in.shape(1) != mm) throw nb::value_error("us: knots x planned joints");
     if (xs_in.shape(0) != N || xs_in.shape(1) != nxx) throw nb::value_error("xs: knots x nx");
@@ -125,7 +127,7 @@ struct PlannerCore {
       try {
         problem->set_x0(x);
         solver->set_th_stop(th_stop);
-        converged = solver->solve(xs, us, static_cast<std::size_t>(iterations), true);
+        converged = solver->solve(xs, us, static_cast<std::size_t>(iterations), true, init_reg);
       } catch (const std::exception& e) {
         error = e.what();
       }
@@ -148,7 +150,7 @@ struct PlannerCore {
       }
     }
     return nb::make_tuple(out_matrix(X), out_matrix(U), out_matrix(K), solver->get_iter(), solver->get_cost(),
-                          converged, error, out_vector(d_min));
+                          converged, error, out_vector(d_min), solver->get_preg());
   }
 
   // One knot at (x, u): u None is the knot without motion (as the terminal one). A dict of calc's and calcDiff's
@@ -204,7 +206,7 @@ NB_MODULE(_planner_core, m) {
       .def("set_goal", &PlannerCore::set_goal, nb::arg("phi_goal"), "The goal in the chart: R_goal = R_ref exp3(phi_goal).")
       .def("set_held", &PlannerCore::set_held, nb::arg("q_joints"), "The joints that are not planned (all n joints).")
       .def("solve", &PlannerCore::solve, nb::arg("x0"), nb::arg("us"), nb::arg("xs"), nb::arg("K"),
-           nb::arg("iterations"), nb::arg("th_stop"))
+           nb::arg("iterations"), nb::arg("th_stop"), nb::arg("init_reg") = 1e-9)
       .def("knot", &PlannerCore::knot, nb::arg("x"), nb::arg("u").none(), nb::arg("terminal"))
       .def("distances", &PlannerCore::distances, nb::arg("theta"))
       .def("omega", &PlannerCore::omega, nb::arg("theta"), nb::arg("w"));

@@ -18,6 +18,7 @@ whose plans come back later, computed from an older state (a plan is a function 
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,7 +64,37 @@ class PlanRequest:
     anchor: np.ndarray  # halfway along the way to `goal` (where a new goal's chart is centred)
 
 
-class InProcessPlans:
+class PlanSource:
+    """Where plans come from: `request` one from a state, `take` the newest that came back (None: none since the
+    last take). This base is a source whose plans come back at once (headless); `app.planner.process` has the
+    live one, whose plans come back later."""
+
+    deterministic = True  # plans come back in the step that requested them: a run re-runs bit for bit
+    busy = False  # a request is being solved (the next waits until its plan is back)
+    gone = False  # no plan will come again (the planner process died): `health` says why
+
+    def replan_steps(self, dt: float, settings) -> int:
+        """Control steps between two requests."""
+        return settings.replan_steps
+
+    def reset(self) -> None:
+        pass
+
+    def request(self, req: PlanRequest, urgent: bool = False) -> None:
+        raise NotImplementedError
+
+    def take(self) -> Plan | None:
+        raise NotImplementedError
+
+    def health(self) -> str:
+        """"" while plans can come; else why not (the planner starting, or gone)."""
+        return ""
+
+    def close(self) -> None:
+        pass
+
+
+class InProcessPlans(PlanSource):
     """Solves each request at once, in the caller's step: deterministic, for headless runs."""
 
     def __init__(self, planner: Planner):
@@ -74,7 +105,7 @@ class InProcessPlans:
         self.planner.reset()
         self._plan = None
 
-    def request(self, req: PlanRequest) -> None:
+    def request(self, req: PlanRequest, urgent: bool = False) -> None:
         self._plan = self.planner.plan(req.q, req.v, req.goal, req.t, warm=req.warm, anchor=req.anchor)
 
     def take(self) -> Plan | None:
@@ -87,12 +118,17 @@ class InProcessPlans:
 class PlannerStatus:
     """What the operator is shown of the planner, live."""
 
-    state: str  # PlanTracker's: idle, tracking, stale, fallback; or finishing (the one-shot task)
+    state: str  # what the last step did: idle, waiting (for a goal's first plan), tracking, stale, fallback
+    # (the strokes), finishing (the one-shot task)
     reason: str  # why no new plan is tracked: "", "late", "failed", "unsafe", or "stalled" (no progress)
     solve_ms: float  # the last plan's solve time
     iterations: int
     time_to_target_s: float | None  # predicted, from now (None: not within the horizon)
     plan_age: int  # replanning periods since the plan in force was solved
+    switch_ms: float | None = None  # the last new goal: from its arrival to the first step tracking its plan
+    gone: str = ""  # why the planner process is gone (the strokes drive until the session is reloaded)
+    solves: int = 0  # plans back so far
+    switches: int = 0  # new goals whose first plan was tracked so far (`switch_ms` is the last one's)
 
 
 class PlanningController(DelegatingController):
@@ -113,6 +149,7 @@ class PlanningController(DelegatingController):
         self.state_steps: dict[str, int] = {}
         self.late = 0
         self.stalls = 0
+        self.switch_latencies: list[float] = []  # wall s from a new goal to the first step tracking a plan for it
         self.plan_min_distance = np.inf
 
     def _reset_run(self) -> None:
@@ -120,6 +157,12 @@ class PlanningController(DelegatingController):
         self.reason = ""
         self._steps = 0
         self._next_replan = 0  # the step of the next solve: every replan_steps, and at once for a new goal
+        self._urgent = True  # the next request is for a new goal: it supersedes any being solved
+        self._owed = False  # a period went by while the planner was busy: a request as soon as it is free
+        self._fresh = False  # a plan came back in this replanning period
+        self._switched_at: float | None = None  # wall clock of the last new goal, until a plan for it is tracked
+        self._switching = False
+        self._state = "idle"  # what the last step did (PlannerStatus.state)
         self._fallback = False
         self._stalled = False  # the plans made no progress toward this target twice: the strokes take it
         self._restarts = 0  # cold restarts of the plan for this target
@@ -158,6 +201,10 @@ class PlanningController(DelegatingController):
             self._restarts = 0
             self._progress = (np.inf, self._steps * self.settings.dt)
             self._next_replan = self._steps
+            self._urgent = True
+            self._switched_at = None
+            self._switching = True  # the clock of `switch_ms` starts at the next step (a goal set while paused
+            # waits for Start)
         self._goal = R_des.copy()
 
     # --- the step ----------------------------------------------------------------------------------------------
@@ -168,17 +215,22 @@ class PlanningController(DelegatingController):
                 self._leave_plan()
                 self.tracker.reset()
                 self._next_replan = self._steps  # a plan from where the robot comes to rest
+                self._urgent = True
             elif self.finished and self._steps and not hold:
                 self._count("finishing")
             return strokes.step(q, features, hold)
+        if self._switching:
+            self._switching = False
+            self._switched_at = time.perf_counter()
         dt = self.settings.dt
         t = self._steps * dt
         self._steps += 1
         R = pin.Quaternion(q[3:7]).normalized().matrix()
-        i, anchor = plan_goal(R, [*self._waypoints, self._goal])
-        if i > 0:
-            self._progress = (np.inf, t)  # a waypoint passed: progress is measured toward the next
-        self._waypoints = self._waypoints[i:]  # those passed are dropped, as the strokes drop them
+        if self._waypoints:
+            i, _ = plan_goal(R, [*self._waypoints, self._goal])
+            if i > 0:
+                self._progress = (np.inf, t)  # a waypoint passed: progress is measured toward the next
+            self._waypoints = self._waypoints[i:]  # those passed are dropped, as the strokes drop them
         target = self._waypoints[0] if self._waypoints else self._goal
         to_target = _angle(R, target)
         if not self._waypoints and to_target <= self.mpc.finish_angle:
@@ -188,24 +240,58 @@ class PlanningController(DelegatingController):
             strokes._finish(q)
             return strokes.step(q, features, hold)
         self._watch_progress(to_target, t)
-        if not self._stalled and self._steps - 1 >= self._next_replan:
-            self._next_replan = self._steps - 1 + self.mpc.replan_steps
-            self.source.request(PlanRequest(t, q.copy(), self.v_prev.copy(), target, self.tracker.plan, anchor))
-            plan = self.source.take()
-            self._record(plan)
-            self.tracker.offer(plan)
+        if not self._stalled:
+            self._exchange(lambda: PlanRequest(t, q.copy(), self.v_prev.copy(), target, self.tracker.plan,
+                                               plan_goal(R, [*self._waypoints, self._goal])[1]))
         if not self._stalled and self.tracker.apply(strokes.core, t):
             if self._fallback:
                 self._leave_fallback()
             self._count(self.tracker.status)
             self.orientation.R_des = target
             return strokes.core.step(q, features, hold)  # the core's QP, without the strokes' own planning
+        if not self._stalled and not self._fallback and self.tracker.plan is None and self.tracker.missed == 0 \
+                and self.source.busy:  # live, the first plan of a goal is on its way: brake, do not start strokes
+            self._count("waiting")
+            return strokes.core.step(q, features, hold=True)
         if not self._fallback:  # today's strokes from here, on the waypoints not passed yet
             self._fallback = True
             strokes.set_orientation_target(self._goal, list(self._waypoints))
             self._leave_plan()
         self._count("fallback")
         return strokes.step(q, features, hold)
+
+    def _exchange(self, request) -> None:
+        """Requests and plans, once a step: a request every replanning period (at once for a new goal, `urgent`:
+        it supersedes the one being solved); a period in which nothing came back while a request is being solved
+        is late (the tracker ages its plan), and the next request goes out as soon as the planner is free. The
+        newest plan back is offered to the tracker. Headless, a request's plan is back in the same step.
+        `request()` makes the request (only when one goes out: most steps send none)."""
+        src, k = self.source, self._steps - 1
+        period = src.replan_steps(self.settings.dt, self.mpc)
+        send = False
+        if k >= self._next_replan:
+            self._next_replan = k + period
+            if (src.busy or src.health()) and not self._urgent:
+                if not self._fresh:  # nothing came back in this period (a new goal's first plans do)
+                    self._record(None)
+                    self.tracker.offer(None)
+                self._owed = True
+            else:
+                send = True
+            self._fresh = False
+        elif self._owed and not src.busy and not src.health():
+            self._next_replan = k + period
+            send = True
+        if send:
+            src.request(request(), urgent=self._urgent)
+            self._urgent = self._owed = False
+        plan = src.take()
+        if plan is not None:
+            self._fresh = True
+            self._record(plan)
+            if self.tracker.offer(plan) and self._switched_at is not None:
+                self.switch_latencies.append(time.perf_counter() - self._switched_at)
+                self._switched_at = None
 
     def _watch_progress(self, angle: float, t: float) -> None:
         """The plans stalled (a local minimum of the plan, or limits the QP holds): the angle to the target came
@@ -224,6 +310,7 @@ class PlanningController(DelegatingController):
                 self.source.reset()
                 self._progress = (angle, t)
                 self._next_replan = self._steps - 1
+                self._urgent = True
             else:
                 self._stalled = True
 
@@ -237,11 +324,12 @@ class PlanningController(DelegatingController):
 
     def _count(self, state: str) -> None:
         self.state_steps[state] = self.state_steps.get(state, 0) + 1
+        self._state = state
 
     def _record(self, plan: Plan | None) -> None:
         if plan is None:
             self.late += 1
-            self.reason = "late"
+            self.reason = self.source.health() or "late"
             return
         self.solve_times.append(plan.solve_time_s)
         self.iterations.append(plan.iterations)
@@ -255,14 +343,42 @@ class PlanningController(DelegatingController):
     def status(self) -> PlannerStatus:
         plan = self.tracker.plan
         t = self._steps * self.settings.dt
-        state = "finishing" if self.finished and self._steps else ("fallback" if self._fallback
-                                                                    else self.tracker.status)
+        state = self._state if self._steps else "idle"
         ttt = None
         if plan is not None and plan.time_to_target_s is not None:
             ttt = max(0.0, plan.t0 + plan.time_to_target_s - t)
         last_ms = 1e3 * self.solve_times[-1] if self.solve_times else 0.0
-        return PlannerStatus(state, self.reason, last_ms, self.iterations[-1] if self.iterations else 0, ttt,
-                             self.tracker.missed)
+        return PlannerStatus(state, self.reason or self.source.health(), last_ms,
+                             self.iterations[-1] if self.iterations else 0, ttt, self.tracker.missed,
+                             1e3 * self.switch_latencies[-1] if self.switch_latencies else None,
+                             self.source.health() if self.source.gone else "", len(self.solve_times),
+                             len(self.switch_latencies))
+
+    def preview(self, count: int = 5) -> np.ndarray:
+        """The base attitudes (count x 3 x 3, world) the plan in force predicts at knots spread evenly from now to
+        where it reaches the target (or its horizon's end); empty with no plan in force. For display: knots, not
+        interpolated (a snapshot at 100 Hz has no time for more)."""
+        plan = self.tracker.plan
+        if plan is None or self.finished or self._fallback:
+            return np.zeros((0, 3, 3))
+        now = (self._steps * self.settings.dt - plan.t0) / plan.knot_dt
+        end = (plan.time_to_target_s if plan.time_to_target_s is not None else plan.duration) / plan.knot_dt
+        if end <= now:
+            return np.zeros((0, 3, 3))
+        knots = np.minimum(np.ceil(now + (end - now) * np.arange(1, count + 1) / count), len(plan.attitudes) - 1)
+        return plan.attitudes[knots.astype(int)]
+
+    def health(self) -> str:
+        """"" while plans can come; else why not (the planner process starting, or gone and why)."""
+        return self.source.health()
+
+    @property
+    def plans_ahead(self) -> bool:
+        """The planner shapes the motion toward a goal itself: an operator's goal is handed over as it is."""
+        return True
+
+    def close(self) -> None:
+        self.source.close()
 
     def planner_summary(self) -> dict:
         """The planner's solve statistics, as `summary.json` carries them (timings in ms)."""

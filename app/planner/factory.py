@@ -8,10 +8,11 @@ from app.model.capsules import CapsuleSet
 
 
 def with_planner(controller, robot, all_pairs: CapsuleSet | None, planner: str, settings: PlannerSettings,
-                 d_s: float):
+                 d_s: float, live: bool = False):
     """`controller` (the stroke planner over a core, or another controller) as `planner` names it: "strokes" as it
-    is, "none" the one-shot task alone, "mpc" tracking plans over every pair of `all_pairs` (solved in-process)
-    with the strokes to fall back on. Controllers without strokes (PlaCo) are returned as they are."""
+    is, "none" the one-shot task alone, "mpc" tracking plans over every pair of `all_pairs` with the strokes to
+    fall back on, solved in the step (deterministic) or, `live`, in a process of its own. Controllers without
+    strokes (PlaCo) are returned as they are."""
     if planner == "strokes" or not isinstance(controller, ReorientingController):
         return controller
     if planner == "none":
@@ -19,7 +20,13 @@ def with_planner(controller, robot, all_pairs: CapsuleSet | None, planner: str, 
     if planner != "mpc":
         raise ValueError(f"unknown planner {planner!r}")
     from app.planner.closed_loop import InProcessPlans, PlanningController
-    from app.planner.planner import Planner
 
-    source = InProcessPlans(Planner(robot, all_pairs, settings, d_s=d_s))
+    if live:
+        from app.planner.process import PlannerProcess
+
+        source = PlannerProcess(robot.config.name, settings, d_s)
+    else:
+        from app.planner.planner import Planner
+
+        source = InProcessPlans(Planner(robot, all_pairs, settings, d_s=d_s))
     return PlanningController(controller, source, settings)

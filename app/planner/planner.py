@@ -8,6 +8,7 @@ a goal was first planned to the goal: kept while the goal stays, so a warm start
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -18,6 +19,7 @@ from app.config.controller import PlannerSettings
 from app.model.capsules import CapsuleSet
 from app.planner.kinematics import Bounds, ReducedKinematics
 
+REG_INIT = 1e-9  # FDDP's own starting regularization
 STATUSES = ("ok", "iteration_limit", "unsafe", "failed")  # unsafe: a predicted pair under d_s - 5 mm
 
 
@@ -44,6 +46,11 @@ class Plan:
     cost: float
     K: np.ndarray | None = None  # knots x m x nx: the solver's feedback gains, u = us - K (x - xs)
     extras: dict = field(default_factory=dict)
+
+    def light(self) -> Plan:
+        """This plan without its feedback gains (knots x m x nx floats, ten times the rest): what crosses a
+        process boundary or goes into a recording."""
+        return dataclasses.replace(self, K=None, extras=dict(self.extras))
 
     @property
     def m(self) -> int:
@@ -74,9 +81,15 @@ class Plan:
         m, nx = self.m, 3 + 2 * self.m
         us, xs, K = np.zeros((knots, m)), np.zeros((knots, nx)), np.zeros((knots, m, nx))
         E = R_ref.T @ self.R_ref
+        shift = (t - self.t0) / self.knot_dt
+        aligned = abs(h - self.knot_dt) < 1e-12 and abs(shift - round(shift)) < 1e-6
         for k in range(knots):
             tk = t + k * h
             phi, theta, w, a = self.state_at(tk)
+            if not aligned:  # a start off this plan's knot grid (live, a replan every 40 ms against 100 ms
+                # knots): the acceleration that gives the plan's velocity at the next knot; its knots' own,
+                # shifted, roll out a drifting guess (measured: a third of the replans unsafe, not a tenth)
+                a = (self.state_at(tk + h)[2] - w) / h
             us[k] = a
             xs[k] = np.concatenate([pin.log3(E @ pin.exp3(phi)), theta, w])
             if self.K is not None and tk - self.t0 < self.duration:
@@ -154,18 +167,19 @@ class Planner:
         return True
 
     def _solve(self, x0: np.ndarray, us: np.ndarray, xs: np.ndarray, K: np.ndarray, iterations: int,
-               q_joints: np.ndarray):
-        """(xs, us, K, iterations, cost, status, closest pair per knot) from `x0`, the guess rolled out under the
-        policy `u = clip(us - K (x - xs))`: every FDDP iterate is then a rollout, a plan wherever it stops."""
+               q_joints: np.ndarray, reg: float):
+        """(xs, us, K, iterations, cost, status, closest pair per knot, final regularization) from `x0`, the guess
+        rolled out under the policy `u = clip(us - K (x - xs))`: every FDDP iterate is then a rollout, a plan
+        wherever it stops. `reg`: FDDP's regularization to start from."""
         th_stop = 1e-6
         N, m, nx = len(us), len(self.planned), self.nx
         if self.core is not None:
             self.core.set_held(q_joints)
-            xs, us, K, it, cost, converged, error, d_knots = self.core.solve(
+            xs, us, K, it, cost, converged, error, d_knots, reg = self.core.solve(
                 x0, np.ascontiguousarray(us), np.ascontiguousarray(xs), np.ascontiguousarray(K.reshape(N * m, nx)),
-                iterations, th_stop)
+                iterations, th_stop, reg)
             status = "failed" if error else ("ok" if converged else "iteration_limit")
-            return xs, us, K.reshape(N, m, nx), it, cost, status, d_knots
+            return xs, us, K.reshape(N, m, nx), it, cost, status, d_knots, reg
         self.kin.set_held(q_joints)
         self.problem.x0 = x0
         lim = self.bounds.a_limit
@@ -175,18 +189,21 @@ class Planner:
             guess_x.append(self.running[0].step(guess_x[k], guess_u[k]))
         self.solver.th_stop = th_stop
         try:
-            status = "ok" if self.solver.solve(guess_x, guess_u, iterations, True) else "iteration_limit"
+            status = "ok" if self.solver.solve(guess_x, guess_u, iterations, True, reg) else "iteration_limit"
         except Exception:
             status = "failed"
         xs, us = np.array(self.solver.xs), np.array(self.solver.us)
         K = np.array(self.solver.K).reshape(N, m, nx)
         d_knots = np.array([self.kin.distances(x[3:3 + m]).min() if np.isfinite(x).all() else -np.inf for x in xs])
-        return xs, us, K, self.solver.iter, float(self.solver.cost), status, d_knots
+        return xs, us, K, self.solver.iter, float(self.solver.cost), status, d_knots, float(self.solver.preg)
 
     def plan(self, q: np.ndarray, v: np.ndarray, goal_R: np.ndarray, t: float = 0.0, warm: Plan | None = None,
-             anchor: np.ndarray | None = None) -> Plan:
+             anchor: np.ndarray | None = None, iterations: int | None = None, reg: float = REG_INIT) -> Plan:
         """Solve from `q` and the joint velocities in `v` (nv) at time `t`, toward the base attitude `goal_R`
-        (`anchor`: for a new goal, the attitude halfway along the way to turn, default the shortest way's)."""
+        (`anchor`: for a new goal, the attitude halfway along the way to turn, default the shortest way's).
+        `iterations`: at most this many, in place of the settings' (cold, new goal or warm); `reg`: FDDP's
+        regularization to start from (a solve continued from a plan starts from the one it ended with, in
+        `extras["reg"]`: its first iterations are not spent raising it again)."""
         s, P, m = self.settings, self.planned, len(self.planned)
         R = pin.Quaternion(q[3:7]).normalized().matrix()
         new_goal = self._set_goal(R, np.asarray(goal_R, dtype=float), anchor)
@@ -212,14 +229,18 @@ class Planner:
             us, xs, K = np.zeros((N, m)), np.repeat(np.concatenate([x0[:3 + m], np.zeros(m)])[None], N, axis=0), \
                 np.zeros((N, m, self.nx))
             K[:, :, 3 + m:] = np.eye(m) / s.brake_s
-        iterations = s.max_iterations if not warm_ok else (s.switch_iterations if new_goal else s.warm_iterations)
+        if iterations is None:
+            iterations = s.max_iterations if not warm_ok else (s.switch_iterations if new_goal else
+                                                               s.warm_iterations)
         start = time.perf_counter()
-        xs, us, K, it, cost, status, d_knots = self._solve(x0, us, xs, K, iterations,
-                                                           np.ascontiguousarray(q[7:], dtype=float))
+        xs, us, K, it, cost, status, d_knots, reg = self._solve(x0, us, xs, K, iterations,
+                                                                np.ascontiguousarray(q[7:], dtype=float), reg)
         elapsed = time.perf_counter() - start
         if not (np.isfinite(xs).all() and np.isfinite(us).all()):
             status = "failed"
-        return self._make_plan(t, q, xs, us, K, elapsed, status, it, cost, d_knots)
+        plan = self._make_plan(t, q, xs, us, K, elapsed, status, it, cost, d_knots)
+        plan.extras["reg"] = float(reg)
+        return plan
 
     def _make_plan(self, t, q, xs, us, K, elapsed, status, iterations, cost, d_knots) -> Plan:
         attitudes = np.array([self.R_ref @ pin.exp3(x[:3]) for x in xs]) if status != "failed" else \

@@ -14,7 +14,7 @@ import numpy as np
 from app.config.controller import PlannerSettings
 from app.planner.planner import Plan
 
-TRACKER_STATUSES = ("idle", "tracking", "stale", "fallback", "finishing")
+TRACKER_STATUSES = ("idle", "waiting", "tracking", "stale", "fallback", "finishing")
 
 
 class PlanTracker:

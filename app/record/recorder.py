@@ -33,7 +33,7 @@ def ignore_stop_signals() -> None:
     signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
 
 
-def _normal_priority() -> None:
+def normal_priority() -> None:
     """A recorder started by the loop inherits its real-time priority: it must never compete with it."""
     try:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -107,7 +107,7 @@ class _File:
 
 def _recorder_main(items, finished, status) -> None:
     ignore_stop_signals()
-    _normal_priority()
+    normal_priority()
     parent = os.getppid()
     current = _File(finished, status)
     orphaned = False

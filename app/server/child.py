@@ -11,15 +11,17 @@ import traceback
 from pathlib import Path
 
 from app.config.errors import InputError, Refusal
+from app.ipc.channel import LatestValue
 from app.record.feed import RecorderFeed
 from app.record.metadata import session_metadata
 from app.record.recorder import CUT_SHORT, ignore_stop_signals
 from app.record.records import CommandRecord, command_fields
 from app.server import commands as cmd
-from app.server.channel import LatestValue
 from app.server.pacing import FINE_WAIT_S, Pacer, raise_priority, sleep_until
 from app.server.publisher import Publisher
 from app.server.spec import STARTUP_ID, LoopSpec, check_speed
+
+HEALTH_CHECK_S = 0.2  # how often the loop looks at the planner process's health (paused too)
 
 
 def run_loop(spec: LoopSpec, commands, replies, channel_name: str, stop, finished=None) -> None:
@@ -50,12 +52,19 @@ def run_loop(spec: LoopSpec, commands, replies, channel_name: str, stop, finishe
     replies.put(cmd.Reply(STARTUP_ID, True, f"{session.robot.config.name} ready"))
     was_stepping = False
     parent = os.getppid()
+    health, next_health = session.planner_health(), 0.0
     try:
         while not stop.is_set():
             if os.getppid() != parent:  # the app died without stopping us (SIGKILL): never run unattended
                 break
-            if recorder is not None and recorder.check(time.monotonic()):
+            now = time.monotonic()
+            if recorder is not None and recorder.check(now):
                 publisher.now()  # the operator hears of a failed recording at once
+            if now >= next_health:
+                next_health = now + HEALTH_CHECK_S
+                if session.planner_health() != health:  # the planner ready, or gone: said at once
+                    health = session.planner_health()
+                    publisher.now()
             wants = session.wants_step()
             remaining = pacer.due - time.perf_counter() if wants else 0.05
             try:  # a queue's timed wait rounds up to whole milliseconds (poll(2)): it ends a millisecond early
@@ -106,6 +115,7 @@ def run_loop(spec: LoopSpec, commands, replies, channel_name: str, stop, finishe
     finally:
         if recorder is not None:
             recorder.close()  # the open file is finished with its index, everything queued written
+        session.close()  # the planner's process, a renderer
         channel.close()
 
 

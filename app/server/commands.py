@@ -50,6 +50,11 @@ class SetController:
 
 
 @dataclass(frozen=True)
+class SetPlanner:
+    name: str  # "strokes", "mpc" or "none": how large turns are planned (orientation modes)
+
+
+@dataclass(frozen=True)
 class SetSimulation:
     name: str  # "kinematic" or "dynamic"
 
@@ -150,8 +155,9 @@ class StopRecording:
     pass
 
 
-COMMANDS = {c.__name__: c for c in (Start, Pause, Stop, Reset, Step, SetMode, SetController, SetSimulation,
-                                     SetFeatureSource, SetOrientationTarget, SetFeatureTarget, SetGains, SetSpeed,
+COMMANDS = {c.__name__: c for c in (Start, Pause, Stop, Reset, Step, SetMode, SetController, SetPlanner,
+                                     SetSimulation, SetFeatureSource, SetOrientationTarget, SetFeatureTarget,
+                                     SetGains, SetSpeed,
                                      LoadScenario, TakeControl, ReleaseControl, ClientGone, RequestControl,
                                      GrantControl, DenyControl, SetControlIdle, StartRecording, StopRecording)}
 

@@ -19,9 +19,9 @@ from collections import deque
 import numpy as np
 
 from app.config.errors import ConfigError
+from app.ipc.channel import LatestValue
 from app.record.recorder import blocked_stop_signals, describe_exit
 from app.server import commands as cmd
-from app.server.channel import LatestValue
 from app.server.child import run_loop
 from app.server.snapshot import Snapshot
 from app.server.spec import STARTUP_ID, LoopSpec, check_control_idle, check_speed

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 
-from app.server.channel import LatestValue
+from app.ipc.channel import LatestValue
 from app.server.pacing import Pacer
 from app.server.snapshot import Snapshot
 

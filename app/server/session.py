@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from app.config.controller import CONTROLLERS, check_mode, is_orientation
+from app.config.controller import CONTROLLERS, PLANNERS, check_mode, is_orientation
 from app.config.errors import ConfigError, Refusal
 from app.config.fields import check_float
 from app.config.scenario import FEATURE_SOURCES, MAX_ANGLE_DEG, SIMULATIONS, Scenario, load_scenario
@@ -37,7 +37,7 @@ from app.record.records import StepRecord
 from app.rig import Rig, TargetRates, check_features_in_image, scenario_goals
 from app.server import commands as cmd
 from app.server.control import Seat
-from app.server.snapshot import CapsuleView, Snapshot
+from app.server.snapshot import CapsuleView, PlannerView, Snapshot
 
 PLACO_MODES = "the PlaCo baseline runs the base-orientation and visual-servoing modes, not reorient (the gaits are " \
               "the hierarchy's)"
@@ -58,7 +58,8 @@ class TargetLimits(TargetRates):
 
 class TeleopSession:
     def __init__(self, scenario: Scenario, robot: RobotModel | None = None, limits: TargetLimits | None = None,
-                 use_scenario_target: bool = False):
+                 use_scenario_target: bool = False, live: bool = True):
+        self.live = live  # the MPC planner in a process beside the loop (False: in the step, as headless)
         self.robot = robot or RobotModel.load(scenario.robot)
         cfg = self.robot.config
         self._view_capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
@@ -75,11 +76,7 @@ class TeleopSession:
         if scenario.robot != self.robot.config.name:
             raise ConfigError("robot", f"the scenario is for {scenario.robot!r}, this session runs "
                                        f"{self.robot.config.name!r}", scenario.source)
-        if scenario.planner == "mpc":
-            raise ConfigError("planner", 'planner = "mpc" runs headless only (run, sweep): in a live session its '
-                                         "solves would stall the control loop, and the planner process beside the "
-                                         'loop is not built yet; use "strokes"', scenario.source)
-        rig = Rig(scenario, self.robot, self.limits)
+        rig = Rig(scenario, self.robot, self.limits, live=self.live)
         try:
             goals = scenario_goals(scenario, rig.world) if use_target else []
         except ConfigError:
@@ -107,6 +104,16 @@ class TeleopSession:
         self._errors: deque[tuple[float, float]] = deque()
         self.stalled = ""
         self.message = ""
+
+    def close(self) -> None:
+        """What the rig started (the MPC planner's process, a renderer) stops."""
+        self.rig.close()
+
+    def planner_health(self) -> str:
+        """"" unless the MPC planner's process is starting or gone (why): the loop looks a few times a second,
+        paused or not, and publishes a change at once."""
+        health = getattr(self.rig.controller, "health", None)
+        return health() if health is not None else ""
 
     # --- the state, read (the rig owns it) ----------------------------------------------------------------------
     @property
@@ -226,6 +233,19 @@ class TeleopSession:
                                             "rest and jump)")
         self.rig.set_controller(c.name)
         return f"controller {c.name}"
+
+    def _on_SetPlanner(self, c: cmd.SetPlanner) -> str:
+        if c.name not in PLANNERS:
+            raise Refusal("Planner", f"unknown planner {c.name!r} (known: {', '.join(PLANNERS)})")
+        if c.name == self.rig.scenario.planner:
+            return f"planner {c.name}"
+        if c.name == "mpc" and self.rig.controller_name == "placo":
+            raise Refusal("Planner", "the PlaCo baseline has no MPC planner: switch Controller to the strict "
+                                     "hierarchy first")
+        if not self.at_rest():
+            raise Refusal("Planner", "stop the robot before switching planners (the new one starts from rest)")
+        self.rig.set_planner(c.name)
+        return f"planner {c.name}"
 
     def _on_SetSimulation(self, c: cmd.SetSimulation) -> str:
         if c.name not in SIMULATIONS:
@@ -449,6 +469,8 @@ class TeleopSession:
             camera_message=rig.camera.message,
             strokes=self._strokes(),
             capsules=self.capsule_view() if detail else None,
+            planner=rig.scenario.planner,
+            plan=PlannerView.of(rig.controller),
         )
 
     def _strokes(self) -> str:

@@ -55,6 +55,41 @@ class LoopTiming:
     controller_ms_median: float = 0.0  # the controller's step alone, as `bench` times it
 
 
+@dataclass(frozen=True)
+class PlannerView:
+    """The MPC planner, live: what it does (state, and why no new plan is tracked), its last solve, its predicted
+    time to the target, and the base attitudes its plan predicts ahead (for `Show plan`)."""
+
+    state: str  # idle, waiting, tracking, stale, fallback, finishing
+    reason: str  # "", late, failed, unsafe, stalled, "planner starting", or why the planner process is gone
+    solve_ms: float
+    iterations: int
+    time_to_target_s: float | None
+    switch_ms: float | None  # the last new goal: from its arrival to the first step tracking its plan
+    gone: str  # why the planner process is gone ("" while it lives): the strokes drive
+    solves: int  # plans back so far
+    switches: int  # new goals whose first plan was tracked so far
+    attitudes: np.ndarray  # k x 3 x 3, world: the plan's base attitude at k times ahead, up to the target
+
+    @classmethod
+    def of(cls, controller) -> PlannerView | None:
+        """The view of a planning controller (None for the others)."""
+        status = getattr(controller, "status", None)
+        if status is None or not hasattr(controller, "preview"):
+            return None
+        return cls(status.state, status.reason, status.solve_ms, status.iterations, status.time_to_target_s,
+                   status.switch_ms, status.gone, status.solves, status.switches, controller.preview())
+
+    def describe(self) -> str:
+        """One line for the status panel."""
+        text = self.state + (f" ({self.reason})" if self.reason else "")
+        if self.time_to_target_s is not None and self.state in ("tracking", "stale"):
+            text += f", ~{self.time_to_target_s:.1f} s to target"
+        if self.iterations:
+            text += f"; solve {self.solve_ms:.0f} ms, {self.iterations} it"
+        return text
+
+
 @dataclass
 class Snapshot:
     t: float
@@ -102,6 +137,8 @@ class Snapshot:
     control_idle_s: float = 60.0  # how long the operator may be idle before a pending request takes control
     recording_queued: int = 0  # items the loop has queued for the recorder so far (they stop when it fails)
     capsules: CapsuleView | None = None
+    planner: str = "strokes"  # how large turns are planned: strokes, mpc or none
+    plan: PlannerView | None = None  # the MPC planner's, when it plans
     timing: LoopTiming = field(default_factory=LoopTiming)
     seq: int = 0  # incremented by the loop at every publication
     wall_time: float = 0.0  # time.time() at publication, for latency measurements

@@ -30,6 +30,7 @@ from app.ui.capsule_view import CapsuleLayer
 from app.ui.client_scene import CameraViews, ClientScene
 from app.ui.drive import Drive
 from app.ui.panel import ClientPanel
+from app.ui.plan_view import PlanLayer
 from app.ui.robot_view import RobotView
 from app.ui.world_view import add_goal_frame, add_world, place_viewer
 
@@ -110,6 +111,7 @@ class TeleopApp:
                                                 origin_radius=0.0, visible=False)
         scene.add_label("/prediction/label", "kinematic prediction", position=(0.32, 0.0, 0.0))
         self.capsules = CapsuleLayer(self.server, snap.capsules)
+        self.plan = PlanLayer(self.server)
         self._com_data = self.robot.model.createData()
         self.panels: dict[int, ClientPanel] = {}
         self.scenes: dict[int, ClientScene] = {}  # each browser's gizmo and camera view
@@ -150,6 +152,7 @@ class TeleopApp:
                 self.prediction_frame.wxyz = wxyz_from_rotation(pin.Quaternion(snap.q_pred[3:7]).matrix())
             self.goal_frame.position = q[:3]
             self.goal_frame.wxyz = wxyz_from_rotation(goal_R)
+            self.plan.update(q[:3], None if snap.plan is None else snap.plan.attitudes)
             now = time.monotonic()
             if detail and snap.capsules is not None and (now - self._capsules_at >= CAPSULE_PERIOD_S or not moved):
                 self.capsules.update(snap.capsules, snap.gains["d_s"], 0.15)
@@ -211,7 +214,7 @@ class TeleopApp:
                     panels = list(self.panels.items())
                 if snap is not None and now >= next_status:
                     for cid, panel in panels:
-                        panel.sync(snap, str(cid), self.capsules.visible)
+                        panel.sync(snap, str(cid), {"capsules": self.capsules.visible, "plan": self.plan.visible})
                         panel.show_status(snap)
                     next_status = now + status_dt
                 if now >= next_plot:
@@ -283,11 +286,14 @@ class TeleopApp:
         if snap is not None:  # paused, no new snapshot may come to place its gizmo
             scene.show(snap.q[:3], pin.rpy.rpyToMatrix(*snap.goal_rpy), snap.operator == str(client.client_id))
         self.camera_layer.show_new(scene)
-        panel = ClientPanel(client, self.send, self.presets, 4, self.camera, self.capsules.set_visible,
+        panel = ClientPanel(client, self.send, self.presets, 4, self.camera, self._show_layer,
                             hand_over=self.drive.hand_over)
         with self._panels_lock:
             self.panels[client.client_id] = panel
             self.scenes[client.client_id] = scene
+
+    def _show_layer(self, layer: str, visible: bool) -> None:
+        (self.capsules if layer == "capsules" else self.plan).set_visible(visible)
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._panels_lock:

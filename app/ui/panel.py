@@ -21,7 +21,7 @@ from app.config.paths import ROOT
 from app.server import commands as cmd
 from app.server.snapshot import Snapshot
 from app.ui import status as st
-from app.ui.labels import CONTROLLER_LABELS, FEATURE_LABELS, MODE_LABELS, SIMULATION_LABELS
+from app.ui.labels import CONTROLLER_LABELS, FEATURE_LABELS, MODE_LABELS, PLANNER_LABELS, SIMULATION_LABELS
 from app.ui.page_script import page_script_html
 
 EDIT_GRACE_S = 1.0  # a field typed in this recently is not overwritten by a target set elsewhere
@@ -109,8 +109,10 @@ class Group:
 
 class ClientPanel:
     def __init__(self, client: viser.ClientHandle, send: Callable[[object, viser.ClientHandle], None],
-                 presets: dict[str, str], n_points: int, camera, on_capsules: Callable[[bool], None],
+                 presets: dict[str, str], n_points: int, camera, on_show: Callable[[str, bool], None],
                  hand_over: Callable[[Snapshot, str], None] | None = None):
+        """`on_show(layer, visible)`: the operator shows or hides a shared layer of the scene ("capsules",
+        "plan")."""
         self.client = client
         self.send = send
         self.camera = camera
@@ -192,7 +194,17 @@ class ClientPanel:
                 cmd.SetFeatureSource(_inverse(FEATURE_LABELS)[self.feature_source.value]), client)))
             self.show_capsules = gui.add_checkbox("Show capsules", True, hint="the collision capsules, coloured by "
                                                                               "distance (the scene is shared)")
-            self.show_capsules.on_update(_by_user(lambda e: on_capsules(self.show_capsules.value)))
+            self.show_capsules.on_update(_by_user(lambda e: on_show("capsules", self.show_capsules.value)))
+            self.planner = gui.add_dropdown("Planner", tuple(PLANNER_LABELS.values()),
+                                            initial_value=PLANNER_LABELS["strokes"],
+                                            hint="how large turns are planned: cyclic limb strokes, a plan of the "
+                                                 "limbs over a 4 s horizon (MPC), or the one-shot task alone (at "
+                                                 "rest)")
+            self.planner.on_update(_by_user(lambda e: send(
+                cmd.SetPlanner(_inverse(PLANNER_LABELS)[self.planner.value]), client)))
+            self.show_plan = gui.add_checkbox("Show plan", True, hint="the MPC planner's predicted base frames, "
+                                                                      "from now to the target")
+            self.show_plan.on_update(_by_user(lambda e: on_show("plan", self.show_plan.value)))
             with gui.add_form("Gains") as form:
                 gains = [gui.add_text("lambda (1/s)", "1", hint="servoing gain"),
                          gui.add_text("k_posture (1/s)", "1", hint="posture gain (level 2)"),
@@ -225,7 +237,8 @@ class ClientPanel:
         self.groups = (self.rpy, self.points, self.gains, self.speed, self.idle)
         self.inputs = [*self.buttons.values(), self.record, self.stop_record, self.mode, self.controller,
                        self.simulation, self.feature_source, *rpy, *points, *gains, self.speed_field, idle,
-                       self.preset, self.load, self.show_capsules]  # the scene is shared: only the operator hides it
+                       self.preset, self.load, self.show_capsules, self.planner, self.show_plan]
+        # the scene is shared: only the operator hides a layer
 
     # --- events -> commands ----------------------------------------------------------------------------------
     def _may_drive(self) -> bool:
@@ -259,8 +272,9 @@ class ClientPanel:
             self.client.gui.add_button("Close").on_click(lambda _: modal.close())
 
     # --- snapshot -> what this browser shows ------------------------------------------------------------------
-    def sync(self, snap: Snapshot, my_id: str, capsules_visible: bool = True) -> None:
-        """Control state, inputs that changed elsewhere (or were refused)."""
+    def sync(self, snap: Snapshot, my_id: str, shown: dict[str, bool] | None = None) -> None:
+        """Control state, inputs that changed elsewhere (or were refused); `shown`: the shared layers'
+        visibility."""
         operator = snap.operator
         mine = operator == my_id
         read_only = not mine or bool(self.fault)
@@ -270,16 +284,19 @@ class ClientPanel:
             self.stop_key.disabled = read_only
             self._read_only = read_only
         self._sync_control(snap, my_id)
-        if self.show_capsules.value != capsules_visible:
-            self.show_capsules.value = capsules_visible
+        shown = shown or {}
+        for box, layer in ((self.show_capsules, "capsules"), (self.show_plan, "plan")):
+            if box.value != shown.get(layer, True):
+                box.value = shown.get(layer, True)
         self.record.visible = not snap.recording
         self.stop_record.visible = bool(snap.recording)
         # Set only when the loop's value changes (or a refusal asks): a choice the browser just made must not be
         # overwritten before its callback has read it.
-        choice = (snap.mode, snap.controller, snap.sim, snap.feature_source)
+        choice = (snap.mode, snap.controller, snap.sim, snap.feature_source, snap.planner)
         if self.force_sync or choice != self._shown_choice:
             self.mode.value = MODE_LABELS[snap.mode]
             self.controller.value = CONTROLLER_LABELS[snap.controller]
+            self.planner.value = PLANNER_LABELS[snap.planner]
             self.simulation.value = SIMULATION_LABELS[snap.sim]
             self.feature_source.value = FEATURE_LABELS[snap.feature_source]
             self._shown_choice = choice

@@ -26,6 +26,9 @@ STATUS_FIELDS = (
     ("Min distance (mm)", "closest pair of collision capsules (surface to surface); the dampers hold it above d_s"),
     ("QP status", "ok, relaxed (which constraints were relaxed) or hold; the constraints binding now"),
     ("Strokes", "a reorientation by cyclic limb strokes: the gait, cycles done and left, time to the target"),
+    ("MPC plan", "the MPC planner: waiting (for a goal's first plan), tracking, stale (a late, failed or unsafe "
+                "solve: the last plan kept), fallback (the strokes drive) or finishing; the predicted time to the "
+                "target and the last solve"),
     ("Camera", "what the head camera sees: projected (no image) or rendered, and markers lost"),
     ("Dynamic vs prediction (deg)", "with the dynamic simulation: the simulated base against the kinematic "
                                     "prediction"),
@@ -36,7 +39,7 @@ STATUS_FIELDS = (
     ("Loop period p99 (ms)", "99th percentile of the control loop's period (wall clock)"),
     ("Simulation time (s)", "the session's clock: it stands still while paused or stopped"),
 )
-MULTILINE = ("QP status", "Strokes", "Recording", "Image goal")
+MULTILINE = ("QP status", "Strokes", "MPC plan", "Recording", "Image goal")
 
 class Plot(NamedTuple):
     """A plot: its series' key, its title (with the unit), the smallest span its y axis shows, whether that span
@@ -102,6 +105,7 @@ def status_values(snap: Snapshot, image_goal: str = "-", latency_ms: float | Non
         "Min distance (mm)": f"{snap.min_distance * 1e3:.1f}" if np.isfinite(snap.min_distance) else "-",
         "QP status": qp,
         "Strokes": snap.strokes or "-",
+        "MPC plan": snap.plan.describe() if snap.plan is not None else "-",
         "Camera": (snap.camera_message or "all 4 markers found") if snap.feature_source == "rendered"
         else "projected (no image)",
         "Dynamic vs prediction (deg)": f"{np.degrees(snap.prediction_gap):.4f}" if snap.sim == "dynamic" else "-",
@@ -123,6 +127,8 @@ def banner_parts(snap: Snapshot, fault: str = "") -> list[str]:
     parts = [("ROBOT GONE: " + fault) if fault else state.upper()]
     if not fault and state == "stopped":
         parts[0] += " " + snap.stopped.removeprefix("stopped").strip(": ")
+    if snap.plan is not None and snap.plan.gone:
+        parts.append(f"PLANNER GONE: {snap.plan.gone}; the strokes drive")
     if snap.stalled:
         parts.append(snap.stalled)
     elif snap.relaxed:

@@ -71,6 +71,20 @@ class LatestValue:
                 raise TimeoutError("the channel's writer did not finish a write in time")
             time.sleep(0.0002)
 
+    def read_new(self, seen: int) -> tuple[int, object] | None:
+        """(sequence, value) when a value newer than sequence `seen` is complete now; None when there is nothing
+        new or a write is under way. Never waits: a reader that must not block (the control loop reading the
+        planner's plans) looks again later."""
+        header = self._header()
+        seq = header[0]
+        if seq == 0 or seq == seen or seq % 2:
+            return None
+        n = header[1]
+        payload = bytes(self._shm.buf[_HEADER_BYTES:_HEADER_BYTES + n])
+        if header[0] != seq:
+            return None
+        return seq, pickle.loads(payload)
+
     def close(self) -> None:
         self._shm.close()
         if self._owner:

@@ -1,0 +1,90 @@
+"""`bench --mpc`, live: the MPC planner in its process beside the 1 kHz loop, with a browser watching.
+
+The app runs as `make run` does (loop process, planner process, viser) at 1 kHz with `planner = "mpc"`, one headless
+Chromium page on it. The operator's target changes 20 times, mid-turn, every `HOLD_S` seconds of wall clock, to
+attitudes drawn once (seed 20, each axis within +-100 deg). Measured: the time from each change's arrival in the
+loop to the first step that tracks a plan for it (`switch_ms`, the issue's p95 <= 100 ms), the replans per second,
+the solve times and iterations seen live, and the loop's period and overruns over the whole run (p99 <= 1.5 dt,
+overruns < 0.1 %).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+
+import numpy as np
+
+from app.bench.loop import loop_figures, watching
+from app.server import commands as cmd
+from app.server.loop import LoopSpec
+
+CHANGES = 20
+HOLD_S = 0.6  # wall-clock seconds between two target changes: each change comes mid-turn
+RATE_HZ = 1000.0
+SEED = 20
+POLL_S = 0.01  # the snapshots come at 100 Hz: each look unpickles one, and this process shares the 2 cores
+BOUNDS = {"switch_ms_p95": 100.0, "replan_rate_hz": 20.0}
+
+
+def targets(count: int = CHANGES, seed: int = SEED) -> np.ndarray:
+    return np.radians(np.random.default_rng(seed).uniform(-100.0, 100.0, size=(count, 3)))
+
+
+def run_live_benchmark(overrides=(), browser: bool = True, changes: int = CHANGES, log=None) -> dict:
+    from app.ui.app import TeleopApp
+    from app.ui.world_view import free_port
+
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    window = int((changes * HOLD_S + 2.0) * RATE_HZ)
+    spec = LoopSpec(overrides=('planner="mpc"', *overrides, f"dt={1.0 / RATE_HZ}"), timing_window=window)
+    with contextlib.redirect_stdout(sys.stderr):
+        app = TeleopApp(spec, port=free_port())
+        try:
+            with watching(app.url if browser else None):
+                return _measure(app.loop, browser, changes, window, log)
+        finally:
+            app.close()
+
+
+def _measure(loop, browser: bool, changes: int, window: int, log) -> dict:
+    loop.wait_for(lambda s: s.plan is not None and not s.plan.reason, timeout=120)  # the planner is up
+    loop.request(cmd.Start())
+    switch_ms, solves, iterations, seen = [], [], [], 0
+    start = loop.latest().plan.solves
+    t0 = time.perf_counter()
+    for rpy in targets(changes):
+        before = loop.latest().plan.switches
+        loop.request(cmd.SetOrientationTarget(tuple(rpy)))
+        deadline = time.perf_counter() + HOLD_S
+        while True:
+            plan = loop.latest().plan
+            if plan.solves == seen + 1:  # one new solve since the last look (two in one look are not sampled)
+                solves.append(plan.solve_ms)
+                iterations.append(plan.iterations)
+            seen = plan.solves
+            now = time.perf_counter()
+            if now >= deadline and plan.switches > before:
+                break
+            if now > deadline + 10.0:
+                raise TimeoutError("no plan tracked for a target change within 10 s")
+            time.sleep(POLL_S)
+        switch_ms.append(plan.switch_ms)
+    wall = time.perf_counter() - t0
+    last = loop.latest()
+    out = {"changes": changes, "browser": browser, "hold_s": HOLD_S,
+           "switch_ms_median": float(np.median(switch_ms)), "switch_ms_p95": float(np.percentile(switch_ms, 95)),
+           "switch_ms_max": float(np.max(switch_ms)), "switch_ms": switch_ms,
+           "replans": last.plan.solves - start, "replan_rate_hz": (last.plan.solves - start) / wall,
+           "solve_ms_median": float(np.median(solves)), "solve_ms_p99": float(np.percentile(solves, 99)),
+           "iterations_median": float(np.median(iterations)), "solves_sampled": len(solves),
+           "loop": loop_figures(last, window)}
+    out["bounds_met"] = {"switch_ms_p95 <= 100": out["switch_ms_p95"] <= BOUNDS["switch_ms_p95"],
+                         "replan_rate_hz >= 20": out["replan_rate_hz"] >= BOUNDS["replan_rate_hz"],
+                         "loop p99 <= 1.5 dt and overruns < 0.1 %": out["loop"]["meets_target"]}
+    log(f"bench mpc live: {changes} target changes, {'one browser' if browser else 'no browser'}: first plan "
+        f"after {out['switch_ms_median']:.0f} ms median, {out['switch_ms_p95']:.0f} ms p95; "
+        f"{out['replan_rate_hz']:.1f} replans/s, solve {out['solve_ms_median']:.1f} ms median; loop p99 "
+        f"{out['loop']['p99_over_dt']:.2f} dt, {out['loop']['overruns']} overruns")
+    return out
