@@ -105,23 +105,23 @@ def scenario_goals(scenario: Scenario, world: BoardWorld) -> list[tuple[int, Goa
 
 
 def scenario_controller(name: str, robot: RobotModel, capsules: CapsuleSet, scenario: Scenario, mode: str,
-                        settings=None, live: bool = False):
+                        settings=None, plans=None):
     """The controller `name` wrapped in the planner the scenario names (`planner`, its `[mpc]` settings); the MPC
-    planner keeps every non-adjacent pair apart, not only the controller's listed ones (`live`: it plans in a
-    process of its own)."""
+    planner keeps every non-adjacent pair apart, not only the controller's listed ones (`plans`: where its plans
+    come from, `app.planner.factory.with_planner`)."""
     settings = settings or scenario.settings
     controller = make_controller(name, robot, capsules, settings, mode)
     all_pairs = None
     if scenario.planner == "mpc" and name == "hierarchy":
         all_pairs = CapsuleSet(robot.model, robot.config.capsules, non_adjacent_pairs(robot))
-    return with_planner(controller, robot, all_pairs, scenario.planner, scenario.mpc, settings.d_s, live)
+    return with_planner(controller, robot, all_pairs, scenario.planner, scenario.mpc, settings.d_s, plans)
 
 
 class Rig:
     """The robot of one scenario, stepped. See the module's docstring."""
 
     def __init__(self, scenario: Scenario, robot: RobotModel | None = None, rates: TargetRates | None = None,
-                 live: bool = False):
+                 plans=None):
         self.robot = robot or RobotModel.load(scenario.robot)
         if scenario.robot != self.robot.config.name:
             raise ConfigError("robot", f"the scenario is for {scenario.robot!r}, this rig runs "
@@ -134,9 +134,9 @@ class Rig:
         self.world = BoardWorld(self.robot, scenario.board.distance_m, scenario.board.size_m, self.robot.q_d)
         self.mode = scenario.mode
         self.controller_name = scenario.controller
-        self.live = live  # a live session's: the MPC planner solves beside the loop, not in its step
+        self.plans = plans  # where the MPC planner's plans come from (None: solved in the step, as headless)
         self.controller = scenario_controller(scenario.controller, self.robot, self.capsules, scenario, scenario.mode,
-                                              live=live)
+                                              plans=plans)
         self._orientation_error = sim_core().orientation_error if scenario.core == "compiled" else orientation_error
         self.sim_name = scenario.sim
         self.sim = make_simulation(scenario.sim, self.robot, scenario.physics_dt, scenario.core)
@@ -336,7 +336,7 @@ class Rig:
     def set_controller(self, name: str) -> None:
         self._close_controller()
         self.controller = scenario_controller(name, self.robot, self.capsules, self.scenario, self.mode, self.settings,
-                                              live=self.live)
+                                              plans=self.plans)
         self.controller_name = name
         self.restart_at_rest()
 

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.config.scenario import parse_scenario
+from app.planner.closed_loop import Answer
+from app.planner.planner import Plan
+from app.planner.recorded import RecordedPlans
 from app.record.mcap_file import Recording, RecordingError
 from app.record.metadata import git_revision
 from app.record.records import StepRecord
@@ -99,8 +102,20 @@ def _replay_scenario(rec: Recording) -> list[StepRecord]:
 
 def _replay_session(rec: Recording) -> list[StepRecord]:
     meta = rec.metadata
+    before = meta.get("planner_answers_before", 0)
+    if before:
+        raise RecordingError(f"this recording began after the MPC planner had moved the robot ({before} answers of "
+                             "its process since the robot was last at q_d, which the file does not hold): a replay "
+                             "cannot rebuild where it began. Record from the session's start (serve --record "
+                             "FILE) or right after a Reset")
+    session: TeleopSession | None = None
+    answers = recorded_answers(rec)
+
+    def plans(robot, settings, d_s):
+        return RecordedPlans(answers, lambda: session.advances)
+
     session = TeleopSession(_scenario(meta, meta["scenario_data"]),
-                            use_scenario_target=bool(meta.get("use_scenario_target")))
+                            use_scenario_target=bool(meta.get("use_scenario_target")), plans=plans)
     out: list[StepRecord] = []
     total = len(rec.steps)
     collect = False
@@ -134,6 +149,12 @@ def _replay_session(rec: Recording) -> list[StepRecord]:
             session.advance()
             out.append(session.step_record())
     return out
+
+
+def recorded_answers(rec: Recording) -> list[tuple[int, Answer]]:
+    """The live planner's answers a session recording kept, by the session step they came in."""
+    return [(e["step"], Answer(Plan.from_json(e["plan"]) if e["plan"] is not None else None, e["busy"],
+                               e["health"])) for e in rec.plans]
 
 
 def _compare(recorded: list[StepRecord], replayed: list[StepRecord], note: str) -> Verification:

@@ -100,3 +100,43 @@ def test_the_planner_is_chosen_in_a_live_session_and_refused_where_it_does_not_a
         assert session.snapshot().planner == "mpc"
     finally:
         session.close()
+
+
+def test_a_live_session_with_the_planner_re_runs_bit_for_bit_from_its_recording(tmp_path):
+    """The plans come from another process, on its own time: the file keeps each answer with its step, and the
+    replay gives them back. A recording begun after plans moved the robot is refused, naming why."""
+    from app.record.mcap_file import read_recording
+    from app.verify import verify
+
+    path = tmp_path / "live.mcap"
+    spec = LoopSpec(overrides=MPC, record_dir=str(tmp_path), record_path=str(path))
+    with LoopProcess(spec) as loop:
+        ready(loop)
+        loop.request(cmd.SetOrientationTarget((0.0, np.radians(50.0), np.radians(40.0))))
+        loop.request(cmd.Start())
+        loop.wait_for(lambda s: s.plan.solves >= 5, timeout=60)
+        loop.request(cmd.SetOrientationTarget((np.radians(-40.0), 0.0, np.radians(40.0))))  # mid-turn
+        loop.wait_for(lambda s: s.plan.switches == 2 and s.orientation_error < np.radians(1.0), timeout=120)
+        loop.request(cmd.Pause())
+        later = loop.request(cmd.StartRecording("later"))  # the robot has moved on plans: not replayable
+        steps = loop.latest().steps
+        loop.request(cmd.Step(5))
+        loop.wait_for(lambda s: s.steps == steps + 5, timeout=30)
+        loop.request(cmd.StopRecording())
+    rec = read_recording(path)
+    assert len(rec.plans) >= 5 and any(e["plan"] for e in rec.plans)
+    result = verify(rec)
+    assert result.identical and result.steps_replayed == len(rec.steps), result.describe()
+    from app.ui.replay import ReplayApp
+    from app.ui.world_view import free_port
+
+    replay = ReplayApp(rec, port=free_port())  # a replay draws the plans as the live page did
+    try:
+        shown = next(e for e in rec.plans if e["preview"])
+        replay._show(replay.index_at(shown["t"]))
+        assert replay.plan_layer.shown == len(shown["preview"]) == 5
+    finally:
+        replay.close()
+    later_rec = read_recording(later.message.removeprefix("recording to "))
+    with pytest.raises(ValueError, match="began after the MPC planner had moved the robot"):
+        verify(later_rec)

@@ -25,6 +25,8 @@ class Scripted(PlanSource):
     """A plan source that spoils chosen requests (by their count from 1): "failed" plans, or "late": a planner
     that stays busy, its plan never back, until `release`."""
 
+    deterministic = False  # asked once a step (`poll`), as a live source: its plans come the step after
+
     def __init__(self, inner, spoiled: dict[int, str]):
         self.inner, self.spoiled, self.requests = inner, spoiled, 0
         self.busy = False
@@ -73,15 +75,16 @@ def test_a_failed_or_late_solve_keeps_the_plan_then_falls_back_to_the_strokes(ho
         seen.append((s.state, s.reason, s.plan_age))
         if c.late == 4:
             c.source.release()
-    # the state right after each period's request; a late one is known late a period after it was sent
-    per_period = seen[10 if how == "late" else 0::10]
+    # the state a step after each period's request (its plan comes then); a late one is known late a period on
+    per_period = seen[11 if how == "late" else 1::10]
     assert per_period[0] == ("tracking", "", 0)
     assert per_period[1:4] == [("stale", how, 1), ("stale", how, 2), ("stale", how, 3)]
     assert per_period[4][:2] == ("fallback", how)  # beyond max_plan_age = 3: today's strokes run
     assert per_period[5] == ("tracking", "", 0)  # the next solve that succeeds is tracked again
     summary = c.planner_summary()
-    # a late plan's request is sent again as soon as the planner is free (the step after the release)
-    assert summary["planner_steps"]["fallback"] == (10 if how == "failed" else 1)
+    # a late plan's request is sent again as soon as the planner is free (the step after the release), and its
+    # plan taken the step after that
+    assert summary["planner_steps"]["fallback"] == (10 if how == "failed" else 2)
     assert summary["planner_steps"]["stale"] == 30
     assert (summary["planner_late"] == 4) == (how == "late")
     assert (summary["planner_statuses"].get("failed", 0) == 4) == (how == "failed")
@@ -89,6 +92,8 @@ def test_a_failed_or_late_solve_keeps_the_plan_then_falls_back_to_the_strokes(ho
 
 class Frozen(Scripted):
     """Plans that hold the joints where each starts: they track, and the base goes nowhere."""
+
+    deterministic = True  # each plan in the step that asks for it, as headless
 
     def take(self):
         plan = self.inner.take()

@@ -5,14 +5,18 @@ Chromium page on it. The operator's target changes 20 times, mid-turn, every `HO
 attitudes drawn once (seed 20, each axis within +-100 deg). Measured: the time from each change's arrival in the
 loop to the first step that tracks a plan for it (`switch_ms`, the issue's p95 <= 100 ms), the replans per second,
 the solve times and iterations seen live, and the loop's period and overruns over the whole run (p99 <= 1.5 dt,
-overruns < 0.1 %).
+overruns < 0.1 %). The session is recorded, as an operator's would be: the file's size a minute, plans and all
+(the issue's bound: under 15 MB a minute).
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -38,14 +42,32 @@ def run_live_benchmark(overrides=(), browser: bool = True, changes: int = CHANGE
 
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     window = int((changes * HOLD_S + 2.0) * RATE_HZ)
-    spec = LoopSpec(overrides=('planner="mpc"', *overrides, f"dt={1.0 / RATE_HZ}"), timing_window=window)
-    with contextlib.redirect_stdout(sys.stderr):
+    with tempfile.TemporaryDirectory(prefix="orbit-bench-") as directory, contextlib.redirect_stdout(sys.stderr):
+        path = Path(directory) / "live.mcap"  # recorded as an operator's session is, plans and all
+        spec = LoopSpec(overrides=('planner="mpc"', *overrides, f"dt={1.0 / RATE_HZ}"), timing_window=window,
+                        record_dir=directory, record_path=str(path))
         app = TeleopApp(spec, port=free_port())
         try:
             with watching(app.url if browser else None):
-                return _measure(app.loop, browser, changes, window, log)
+                out = _measure(app.loop, browser, changes, window, log)
         finally:
             app.close()
+        out["recording"] = recording_size(path)
+    log(f"bench mpc live: the session's recording takes {out['recording']['mb_per_minute']:.1f} MB a minute at "
+        f"{RATE_HZ:.0f} Hz ({out['recording']['plan_answers']} planner answers in it)")
+    return out
+
+
+def recording_size(path: Path) -> dict:
+    """The file's size per minute of simulated time, and what the planner's answers take of it (JSON, before the
+    file's compression)."""
+    from app.record.mcap_file import read_recording
+
+    rec = read_recording(path)
+    minutes = (rec.steps[-1].t - rec.steps[0].t) / 60.0 if len(rec.steps) > 1 else float("nan")
+    plan_bytes = sum(len(json.dumps(e)) for e in rec.plans)
+    return {"mb_per_minute": path.stat().st_size / 1e6 / minutes, "plan_answers": len(rec.plans),
+            "plan_answers_mb_per_minute_json": plan_bytes / 1e6 / minutes, "steps": len(rec.steps)}
 
 
 def _measure(loop, browser: bool, changes: int, window: int, log) -> dict:

@@ -29,6 +29,8 @@ from app.control.reorient import ReorientingController
 from app.planner.planner import Plan, Planner
 from app.planner.tracker import PlanTracker
 
+PREVIEW_KEPT_S = 0.1  # a recording keeps the plan's preview at most this often (a replay draws it)
+
 
 def _angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
     return float(np.linalg.norm(pin.log3(Ra.T @ Rb)))
@@ -64,14 +66,30 @@ class PlanRequest:
     anchor: np.ndarray  # halfway along the way to `goal` (where a new goal's chart is centred)
 
 
+@dataclass(frozen=True)
+class Answer:
+    """What a live plan source says in one control step (its one look per step): the newest plan back (None:
+    none), whether a request is being solved, and why plans cannot come ("" while they can). A live session's
+    recording keeps every answer that is not the one before it with no plan, and its replay gives them back."""
+
+    plan: Plan | None
+    busy: bool
+    health: str
+
+
 class PlanSource:
     """Where plans come from: `request` one from a state, `take` the newest that came back (None: none since the
     last take). This base is a source whose plans come back at once (headless); `app.planner.process` has the
-    live one, whose plans come back later."""
+    live one, whose plans come back later and which the controller asks once a step (`poll`)."""
 
     deterministic = True  # plans come back in the step that requested them: a run re-runs bit for bit
     busy = False  # a request is being solved (the next waits until its plan is back)
     gone = False  # no plan will come again (the planner process died): `health` says why
+
+    def poll(self) -> Answer:
+        """A live source's answer for this step (`take`, `busy` and `health` at once)."""
+        plan = self.take()
+        return Answer(plan, self.busy, self.health())
 
     def replan_steps(self, dt: float, settings) -> int:
         """Control steps between two requests."""
@@ -142,6 +160,8 @@ class PlanningController(DelegatingController):
         self.tracker = PlanTracker(settings, dt or strokes.settings.dt)
         self._goal = np.array(self.orientation.R_des, dtype=float)
         self._waypoints: list[np.ndarray] = []
+        self._kept_state: tuple | None = None  # (busy, health) of the last answer a recording kept
+        self._previewed = -np.inf  # when a kept answer last carried the preview
         self._reset_run()
         self.solve_times: list[float] = []
         self.iterations: list[int] = []
@@ -163,6 +183,8 @@ class PlanningController(DelegatingController):
         self._switched_at: float | None = None  # wall clock of the last new goal, until a plan for it is tracked
         self._switching = False
         self._state = "idle"  # what the last step did (PlannerStatus.state)
+        self._busy = False  # a live request is being solved, as this step's answer said
+        self.answer: Answer | None = None  # a live source's answer in the last step
         self._fallback = False
         self._stalled = False  # the plans made no progress toward this target twice: the strokes take it
         self._restarts = 0  # cold restarts of the plan for this target
@@ -210,6 +232,7 @@ class PlanningController(DelegatingController):
     # --- the step ----------------------------------------------------------------------------------------------
     def step(self, q, features=None, hold=False):
         strokes = self.strokes
+        self.answer = None
         if hold or strokes.mode == "visual_servoing" or self.finished:
             if hold and not self.finished:
                 self._leave_plan()
@@ -250,7 +273,7 @@ class PlanningController(DelegatingController):
             self.orientation.R_des = target
             return strokes.core.step(q, features, hold)  # the core's QP, without the strokes' own planning
         if not self._stalled and not self._fallback and self.tracker.plan is None and self.tracker.missed == 0 \
-                and self.source.busy:  # live, the first plan of a goal is on its way: brake, do not start strokes
+                and self._busy:  # live, the first plan of a goal is on its way: brake, do not start strokes
             self._count("waiting")
             return strokes.core.step(q, features, hold=True)
         if not self._fallback:  # today's strokes from here, on the waypoints not passed yet
@@ -267,25 +290,29 @@ class PlanningController(DelegatingController):
         newest plan back is offered to the tracker. Headless, a request's plan is back in the same step.
         `request()` makes the request (only when one goes out: most steps send none)."""
         src, k = self.source, self._steps - 1
+        live = not src.deterministic
+        answer = src.poll() if live else Answer(None, False, "")  # everything a live source says this step
+        self.answer = answer if live else None
         period = src.replan_steps(self.settings.dt, self.mpc)
         send = False
         if k >= self._next_replan:
             self._next_replan = k + period
-            if (src.busy or src.health()) and not self._urgent:
-                if not self._fresh:  # nothing came back in this period (a new goal's first plans do)
-                    self._record(None)
+            if (answer.busy or answer.health) and not self._urgent:
+                if not self._fresh and answer.plan is None:  # nothing came back in this period
+                    self._record(None, answer.health)
                     self.tracker.offer(None)
                 self._owed = True
             else:
                 send = True
             self._fresh = False
-        elif self._owed and not src.busy and not src.health():
+        elif self._owed and not answer.busy and not answer.health:
             self._next_replan = k + period
             send = True
         if send:
             src.request(request(), urgent=self._urgent)
             self._urgent = self._owed = False
-        plan = src.take()
+        self._busy = live and (answer.busy or send)
+        plan = answer.plan if live else src.take()
         if plan is not None:
             self._fresh = True
             self._record(plan)
@@ -326,10 +353,10 @@ class PlanningController(DelegatingController):
         self.state_steps[state] = self.state_steps.get(state, 0) + 1
         self._state = state
 
-    def _record(self, plan: Plan | None) -> None:
+    def _record(self, plan: Plan | None, health: str = "") -> None:
         if plan is None:
             self.late += 1
-            self.reason = self.source.health() or "late"
+            self.reason = health or "late"
             return
         self.solve_times.append(plan.solve_time_s)
         self.iterations.append(plan.iterations)
@@ -365,8 +392,32 @@ class PlanningController(DelegatingController):
         end = (plan.time_to_target_s if plan.time_to_target_s is not None else plan.duration) / plan.knot_dt
         if end <= now:
             return np.zeros((0, 3, 3))
-        knots = np.minimum(np.ceil(now + (end - now) * np.arange(1, count + 1) / count), len(plan.attitudes) - 1)
-        return plan.attitudes[knots.astype(int)]
+        knots = np.ceil(now + (end - now) * np.arange(1, count + 1) / count).astype(int) - plan.first_knot
+        return plan.attitudes[np.clip(knots, 0, len(plan.attitudes) - 1)]
+
+    def recorded_answer(self) -> dict | None:
+        """The last step's answer from a live source as a recording keeps it: whenever a plan came back, or busy
+        or health changed since the last one kept (None otherwise). A plan is kept as the window of knots it can
+        still be read at (`Plan.window`: the last step's time on, for as long as the tracker may keep it), with
+        the attitudes its preview shows."""
+        a = self.answer
+        if a is None or (a.plan is None and (a.busy, a.health) == self._kept_state):
+            return None
+        self._kept_state = (a.busy, a.health)
+        out = {"busy": a.busy, "health": a.health, "plan": None, "preview": None}
+        if a.plan is not None:
+            t = (self._steps - 1) * self.settings.dt
+            seconds = (self.mpc.max_plan_age + 2) * self.mpc.live_replan_s + 2 * self.settings.dt
+            out["plan"] = a.plan.window(t, seconds).to_json()
+            if t - self._previewed >= PREVIEW_KEPT_S:  # for a replay's drawing only: 10 a second suffice
+                out["preview"] = self.preview().tolist()
+                self._previewed = t
+        return out
+
+    def keep_next_answer(self) -> None:
+        """A recording starts: its first answer is kept whatever it says (the replay starts from nothing)."""
+        self._kept_state = None
+        self._previewed = -np.inf
 
     def health(self) -> str:
         """"" while plans can come; else why not (the planner process starting, or gone and why)."""

@@ -46,33 +46,57 @@ class Plan:
     cost: float
     K: np.ndarray | None = None  # knots x m x nx: the solver's feedback gains, u = us - K (x - xs)
     extras: dict = field(default_factory=dict)
+    first_knot: int = 0  # a window of a solved plan (what a recording keeps): xs[0] is its knot `first_knot`
+    knots: int = 0  # the solved plan's knots (0: len(us))
 
     def light(self) -> Plan:
         """This plan without its feedback gains (knots x m x nx floats, ten times the rest): what crosses a
-        process boundary or goes into a recording."""
+        process boundary."""
         return dataclasses.replace(self, K=None, extras=dict(self.extras))
+
+    def window(self, t: float, seconds: float) -> Plan:
+        """What a recording keeps of a plan: the knots that `state_at` reads from `t` on for `seconds` (and the
+        horizon's last, if within), without the gains, the predicted attitudes and errors; none for a plan that
+        is not tracked (failed, unsafe). The same references, exactly, at a twentieth of the size."""
+        h, N, f = self.knot_dt, self.n_knots, self.first_knot
+        k0 = min(N - 1, max(0, int(np.floor((t - self.t0) / h + 1e-9))))
+        k1 = k0 - 1 if self.status in ("failed", "unsafe") else min(N, k0 + int(np.ceil(seconds / h)) + 1)
+        return dataclasses.replace(self, xs=self.xs[k0 - f:k1 + 1 - f], us=self.us[k0 - f:max(k0, k1) - f],
+                                   attitudes=np.zeros((0, 3, 3)), errors=np.zeros(0), K=None,
+                                   extras=dict(self.extras), first_knot=k0, knots=N)
 
     @property
     def m(self) -> int:
         return len(self.planned)
 
     @property
+    def n_knots(self) -> int:
+        return self.knots or len(self.us)
+
+    @property
     def duration(self) -> float:
-        return self.knot_dt * len(self.us)
+        return self.knot_dt * self.n_knots
+
+    def _x(self, k: int) -> np.ndarray:
+        i = k - self.first_knot
+        if not 0 <= i < len(self.xs):
+            raise IndexError(f"knot {k} is outside this plan's window (knots {self.first_knot} to "
+                             f"{self.first_knot + len(self.xs) - 1})")
+        return self.xs[i]
 
     def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """`phi`, `theta`, `w` and `a` at time `t` (constant acceleration within a knot; `phi` interpolated
         linearly between knots); past the horizon, the last knot at rest."""
         tau = t - self.t0
-        N, h, m = len(self.us), self.knot_dt, self.m
+        N, h, m = self.n_knots, self.knot_dt, self.m
         if tau >= N * h:
-            x = self.xs[-1]
+            x = self._x(N)
             return x[:3], x[3:3 + m], np.zeros(m), np.zeros(m)
         k = min(N - 1, max(0, int(np.floor(tau / h + 1e-9))))  # a knot's start time falls in that knot
         s = min(h, max(0.0, tau - k * h))
-        x, a = self.xs[k], self.us[k]
+        x, a = self._x(k), self.us[k - self.first_knot]
         theta, w = x[3:3 + m], x[3 + m:]
-        phi = x[:3] + (self.xs[k + 1][:3] - x[:3]) * (s / h)
+        phi = x[:3] + (self._x(k + 1)[:3] - x[:3]) * (s / h)
         return phi, theta + w * s + a * (s * s / 2), w + a * s, a
 
     def policy(self, t: float, knots: int, h: float, R_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -95,6 +119,30 @@ class Plan:
             if self.K is not None and tk - self.t0 < self.duration:
                 K[k] = self.K[min(len(self.K) - 1, int(np.floor((tk - self.t0) / self.knot_dt + 1e-9)))]
         return us, xs, K
+
+    _ARRAYS = ("planned", "q_held", "xs", "us", "R_ref", "R_goal", "attitudes", "errors")
+
+    def to_json(self) -> dict:
+        """Without the gains; floats as Python's repr writes them, which reads back exactly."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "K"}
+        for key in self._ARRAYS:
+            out[key] = np.asarray(out[key]).tolist()
+        out["extras"] = {k: v for k, v in self.extras.items() if isinstance(v, (int, float, str))}
+        for key in ("t0", "knot_dt", "min_distance", "solve_time_s", "cost"):
+            out[key] = float(out[key]) if np.isfinite(out[key]) else None
+        if out["time_to_target_s"] is not None:
+            out["time_to_target_s"] = float(out["time_to_target_s"])
+        return out
+
+    @classmethod
+    def from_json(cls, d: dict) -> Plan:
+        d = dict(d)
+        for key in cls._ARRAYS:
+            d[key] = np.asarray(d[key], dtype=int if key == "planned" else float)
+        for key in ("min_distance", "cost"):
+            if d[key] is None:
+                d[key] = float("inf") if key == "min_distance" else float("nan")
+        return cls(**d)
 
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The joint reference at time `t`: `q_ref` (joint part, n) and `v_ref` (n); held joints at rest."""

@@ -32,7 +32,7 @@ import numpy as np
 
 from app.config.controller import PlannerSettings
 from app.ipc.channel import LatestValue
-from app.planner.closed_loop import PlanRequest, PlanSource
+from app.planner.closed_loop import Answer, PlanRequest, PlanSource
 from app.planner.planner import REG_INIT, Plan
 from app.record.recorder import blocked_stop_signals, describe_exit, ignore_stop_signals, normal_priority
 
@@ -215,6 +215,10 @@ class PlannerProcess(PlanSource):
         plan, self._newest = self._newest, None
         return plan
 
+    def poll(self) -> Answer:
+        plan = self.take()
+        return Answer(plan, self.busy, self.health())
+
     def health(self) -> str:
         """"" while the planner works; why not otherwise (starting, or gone and why)."""
         self._look()
@@ -266,3 +270,4 @@ class PlannerProcess(PlanSource):
             q.close()
             q.cancel_join_thread()
         self._channel.close()
+

@@ -47,6 +47,12 @@ class RecorderFeed:
             self.flush()  # steps and commands reach the file in the order they happened
             self._put(rec)
 
+    def plan(self, event: dict) -> None:
+        """The live planner's answer in the last step (`TeleopSession.plan_event`), after that step's record."""
+        if self.path:
+            self.flush()
+            self._put(("plan", event))
+
     def start(self, path: str, metadata: dict) -> str:
         """A new file (closing the one open); `metadata` should carry `prelude=list(feed.log)`."""
         if self.path:

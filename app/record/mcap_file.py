@@ -6,6 +6,9 @@ Channels (JSON messages, JSON schemas, log time = simulation time in ns):
   `/metrics` (errors, momentum, minimum distance, QP status, step time) and `/collision/active_pairs`, each
   stamped with the step; the reader joins them back into one `StepRecord` per step;
 - `/operator/command`: every command the loop received, when and at which step it took effect, and its reply;
+- `/planner/answer`: with the MPC planner live, what its process answered in a step, whenever a plan came back
+  or whether it was busy or alive changed: the plan as the knots the controller could still read (a window of a
+  fraction of a second, see `Plan.window`) and the attitudes its preview drew; `replay --verify` gives them back;
 - `/tf`: the floating base pose as a `foxglove.FrameTransform` (world -> base), at every step;
 - `/tf_tree`: the robot's transform tree (world -> root link, and parent -> child link for every joint) as a
   `foxglove.FrameTransforms`, at `TREE_HZ`, so Foxglove shows every link frame moving.
@@ -38,6 +41,7 @@ FEATURES_TOPIC = "/camera/features"
 METRICS_TOPIC = "/metrics"
 PAIRS_TOPIC = "/collision/active_pairs"
 COMMAND_TOPIC = "/operator/command"
+PLAN_TOPIC = "/planner/answer"
 TF_TOPIC = "/tf"
 TREE_TOPIC = "/tf_tree"
 TREE_HZ = 25.0  # the whole tree at the control rate would triple the file
@@ -91,6 +95,18 @@ class RecordingError(ValueError):
     """A file that is not a readable Orbit Teleop recording; the message says what is wrong with it."""
 
 
+PLAN_SCHEMA = {
+    "title": "orbit_teleop.PlannerAnswer",
+    "type": "object",
+    "required": ["step", "t", "busy", "health", "plan"],
+    "properties": {
+        "step": {"type": "integer"}, "t": {"type": "number"}, "busy": {"type": "boolean"},
+        "health": {"type": "string"}, "plan": {"type": ["object", "null"]},
+        "preview": {"type": ["array", "null"]},
+    },
+}
+
+
 class SessionWriter:
     def __init__(self, path: str | Path, metadata: dict, flush_s: float = 1.0, chunk_size: int = 4 << 20):
         self._tree = None
@@ -105,7 +121,8 @@ class SessionWriter:
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="orbit-teleop")
         self._channels = {}
-        topics = [*STEP_SCHEMAS.items(), (COMMAND_TOPIC, COMMAND_SCHEMA), (TF_TOPIC, TF_SCHEMA)]
+        topics = [*STEP_SCHEMAS.items(), (COMMAND_TOPIC, COMMAND_SCHEMA), (PLAN_TOPIC, PLAN_SCHEMA),
+                  (TF_TOPIC, TF_SCHEMA)]
         for topic, schema in topics + ([(TREE_TOPIC, TREE_SCHEMA)] if self._tree else []):
             sid = self._writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
             self._channels[topic] = self._writer.register_channel(topic, "json", sid)
@@ -152,6 +169,10 @@ class SessionWriter:
         self._add(COMMAND_TOPIC, rec.t, rec.to_json())
         self.maybe_flush()
 
+    def plan(self, event: dict) -> None:
+        self._add(PLAN_TOPIC, event["t"], event)
+        self.maybe_flush()
+
     def maybe_flush(self) -> None:
         if time.monotonic() - self._last_flush >= self._flush_s:
             self._flush()
@@ -183,6 +204,7 @@ class Recording:
     complete: bool  # the file had its summary (closed properly)
     problem: str = ""  # what was wrong, if it is not complete
     other_topics: dict[str, int] = field(default_factory=dict)
+    plans: list[dict] = field(default_factory=list)  # the live planner's answers (PLAN_TOPIC), in step order
 
 
 def read_recording(path: str | Path) -> Recording:
@@ -195,7 +217,7 @@ def read_recording(path: str | Path) -> Recording:
         raise RecordingError(f"{path}: cannot read: {e.strerror or e}") from None
     if not data.startswith(b"\x89MCAP0\r\n"):
         raise RecordingError(f"{path}: not an MCAP file (bad magic)")
-    metadata, commands, other = None, [], {}
+    metadata, commands, plans, other = None, [], [], {}
     # A step's messages come one after the other, `/robot/state` first: they are joined in that order (not by
     # step number, which a session's Reset starts again).
     parts: list[dict] = []
@@ -220,6 +242,8 @@ def read_recording(path: str | Path) -> Recording:
                         parts[-1].update(payload)
                 elif topic == COMMAND_TOPIC:
                     commands.append(payload)
+                elif topic == PLAN_TOPIC:
+                    plans.append(payload)
                 else:
                     other[topic] = other.get(topic, 0) + 1
             elif type(record).__name__ == "Metadata" and record.name == METADATA_NAME:
@@ -240,7 +264,7 @@ def read_recording(path: str | Path) -> Recording:
         problem = problem or f"the file has no summary (the writer did not close it); {len(steps)} steps readable"
     if metadata is None:
         raise RecordingError(f"{path}: an MCAP file without Orbit Teleop metadata (not a session recording)")
-    return Recording(metadata, steps, commands, complete, problem, other)
+    return Recording(metadata, steps, commands, complete, problem, other, plans)
 
 
 def _whole_steps(parts: list[dict]) -> list[StepRecord]:
@@ -256,14 +280,19 @@ def rewrite(rec: Recording, out: str | Path) -> None:
         metadata["recovered"] = rec.problem
     writer = SessionWriter(out, metadata, flush_s=3600.0)
     cmds = sorted(rec.commands, key=lambda c: c["t"])
-    k = 0
+    k = p = 0
     for step in rec.steps:
         while k < len(cmds) and cmds[k]["t"] <= step.t:
             writer.command(CommandRecord(**cmds[k]))
             k += 1
         writer.step(step)
+        while p < len(rec.plans) and rec.plans[p]["t"] <= step.t:  # a step's answer follows its record
+            writer.plan(rec.plans[p])
+            p += 1
     for c in cmds[k:]:
         writer.command(CommandRecord(**c))
+    for plan in rec.plans[p:]:
+        writer.plan(plan)
     writer.close()
 
 

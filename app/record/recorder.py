@@ -133,6 +133,8 @@ def _recorder_main(items, finished, status) -> None:
                     current.write(SessionWriter.step, StepRecord.unpack(packed))
             elif isinstance(item, CommandRecord):
                 current.write(SessionWriter.command, item)
+            elif kind == "plan":
+                current.write(SessionWriter.plan, item[1])
     finally:
         current.close(drop_empty=not orphaned)
 

@@ -104,8 +104,11 @@ def run_loop(spec: LoopSpec, commands, replies, channel_name: str, stop, finishe
             try:
                 if session.advance():
                     pacer.controller.append(session.rig.controller_seconds)
+                    event = session.plan_event()  # looked at every step: what changed is what a file keeps
                     if recorder is not None and recorder.path:
                         recorder.feed.step(session.packed_step_record())
+                        if event is not None:
+                            recorder.feed.plan(event)
             except Exception as e:  # the loop survives a failed step; the robot is stopped
                 session.run_state = "paused"
                 session.message = f"step failed, paused: {type(e).__name__}: {e}"
@@ -156,7 +159,8 @@ class _Recording:
         s = self.session
         meta = session_metadata("session", s.robot.config, self.initial_scenario, s.settings,
                                 use_scenario_target=self.spec.scenario is not None, speed=self.spec.speed,
-                                prelude=list(self.feed.log), start_step=s.steps)
+                                prelude=list(self.feed.log), start_step=s.steps,
+                                planner_answers_before=s.recording_starts())
         self.error = ""
         return self.feed.start(str(Path(path).resolve()), meta)
 

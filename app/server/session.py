@@ -33,6 +33,7 @@ from app.config.scenario import FEATURE_SOURCES, MAX_ANGLE_DEG, SIMULATIONS, Sce
 from app.control.reorient import orientation_waypoints
 from app.model.capsules import CapsuleSet
 from app.model.robot_model import RobotModel
+from app.planner.factory import planner_process
 from app.record.records import StepRecord
 from app.rig import Rig, TargetRates, check_features_in_image, scenario_goals
 from app.server import commands as cmd
@@ -58,8 +59,8 @@ class TargetLimits(TargetRates):
 
 class TeleopSession:
     def __init__(self, scenario: Scenario, robot: RobotModel | None = None, limits: TargetLimits | None = None,
-                 use_scenario_target: bool = False, live: bool = True):
-        self.live = live  # the MPC planner in a process beside the loop (False: in the step, as headless)
+                 use_scenario_target: bool = False, plans=planner_process):
+        self.plans = plans  # where the MPC planner's plans come from: its process beside the loop, by default
         self.robot = robot or RobotModel.load(scenario.robot)
         cfg = self.robot.config
         self._view_capsules = CapsuleSet(self.robot.model, cfg.capsules, cfg.pairs)
@@ -69,6 +70,7 @@ class TeleopSession:
         self.limits = limits or TargetLimits()
         self.seat = Seat(self.limits.control_idle_s)  # who drives
         self.recording = ""  # the file being recorded (the loop's recorder sets it), shown in snapshots
+        self.advances = 0  # steps since the session began, never reset: what recorded plan answers are keyed by
         self._load(scenario, use_scenario_target)
 
     # --- setup -----------------------------------------------------------------------------------------------
@@ -76,7 +78,7 @@ class TeleopSession:
         if scenario.robot != self.robot.config.name:
             raise ConfigError("robot", f"the scenario is for {scenario.robot!r}, this session runs "
                                        f"{self.robot.config.name!r}", scenario.source)
-        rig = Rig(scenario, self.robot, self.limits, live=self.live)
+        rig = Rig(scenario, self.robot, self.limits, plans=self.plans)
         try:
             goals = scenario_goals(scenario, rig.world) if use_target else []
         except ConfigError:
@@ -95,6 +97,7 @@ class TeleopSession:
 
     def _reset_state(self) -> None:
         self.rig.reset()
+        self.plan_events = 0  # the live planner's answers since the robot was at q_d (see plan_event)
         self.run_state = "paused"
         self._pending_steps = 0
         self._stop_from_t = 0.0
@@ -108,6 +111,25 @@ class TeleopSession:
     def close(self) -> None:
         """What the rig started (the MPC planner's process, a renderer) stops."""
         self.rig.close()
+
+    def plan_event(self) -> dict | None:
+        """The live planner's answer in the last step, when a recording keeps it (`recorded_answer`), with the
+        step it belongs to; counted since the robot was last at `q_d` (a replay rebuilds the state before a
+        recording from the commands alone: it cannot once plans moved the robot)."""
+        recorded = getattr(self.rig.controller, "recorded_answer", None)
+        event = recorded() if recorded is not None else None
+        if event is not None:
+            self.plan_events += 1
+            event.update(step=self.advances, t=self.rig.t)
+        return event
+
+    def recording_starts(self) -> int:
+        """A recording starts now: the live planner's next answer is kept whatever it says; the answers since
+        the robot was last at `q_d` (a replay of this recording needs them, and they are not in it)."""
+        keep = getattr(self.rig.controller, "keep_next_answer", None)
+        if keep is not None:
+            keep()
+        return self.plan_events
 
     def planner_health(self) -> str:
         """"" unless the MPC planner's process is starting or gone (why): the loop looks a few times a second,
@@ -323,6 +345,7 @@ class TeleopSession:
             return False
         if self._pending_steps > 0:
             self._pending_steps -= 1
+        self.advances += 1
         rig = self.rig
         stopping = self.run_state == "stopping"
         while self._timeline and rig.steps >= self._timeline[0][0] and not stopping:

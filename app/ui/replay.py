@@ -23,9 +23,12 @@ from app.sim.world import BoardWorld
 from app.ui.access import Access, start_viser
 from app.ui.camera_view import CameraPanel, render_view
 from app.ui.capsule_view import CapsuleLayer
+from app.ui.plan_view import PlanLayer
 from app.ui.robot_view import RobotView
 from app.ui.status import PLOTS, add_plots, plot_data
 from app.ui.world_view import add_camera_frustum, add_goal_frame, add_world, place_viewer
+
+PLAN_SHOWN_S = 0.25  # a recorded preview is drawn this long after it came (they come every 0.1 s while planning)
 
 REPLAY_STATUS = ("Recorded time (s)", "Run state", "Orientation error (deg)", "Feature error (normalized)",
                  "Momentum |h| (kg m^2/s)", "Min distance (mm)", "QP status", "Step time (ms)")
@@ -56,6 +59,10 @@ class ReplayApp:
         self.robot_view = RobotView(self.server, self.robot)
         self.goal_frame = add_goal_frame(self.server)
         self.capsule_layer = CapsuleLayer(self.server, self._capsules_at(0))
+        self.plan_layer = PlanLayer(self.server)
+        shown = [e for e in rec.plans if e.get("preview")]  # the MPC planner's plans, live: drawn as they were
+        self._plan_t = np.array([e["t"] for e in shown])
+        self._plan_previews = [np.asarray(e["preview"], dtype=float) for e in shown]
         self.frustum = add_camera_frustum(self.server, self.robot.camera)
         self.views: dict[int, CameraPanel] = {}  # each browser's view of the recorded head camera
         self._view = (None, None)  # the image and the desired points shown
@@ -130,6 +137,7 @@ class ReplayApp:
             if step.goal_rpy is not None:
                 self.goal_frame.wxyz = wxyz_from_rotation(pin.rpy.rpyToMatrix(*step.goal_rpy))
             self.capsule_layer.update(self._capsules_at(k), self.d_s, self.d_activation)
+            self.plan_layer.update(q[:3], self._plan_at(step.t))
         s = np.asarray(step.s) if step.s is not None else self.world.features(q).s
         goal = np.asarray(step.s_goal) if step.s_goal is not None else None
         oMc = self.robot_view.camera_pose(q)
@@ -153,6 +161,14 @@ class ReplayApp:
         for name, value in values.items():
             self.status[name].value = value
         self.shown_index = k
+
+    def _plan_at(self, t: float) -> np.ndarray | None:
+        """The preview of the plan that came last before `t`, if it came within PLAN_SHOWN_S (a plan replaces
+        the one before every few hundredths of a second while the planner plans)."""
+        i = int(np.searchsorted(self._plan_t, t, side="right")) - 1
+        if i < 0 or t - self._plan_t[i] > PLAN_SHOWN_S:
+            return None
+        return self._plan_previews[i]
 
     def _plot_all(self) -> None:
         ts = self.series
