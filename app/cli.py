@@ -154,10 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="time a 20-variant sweep on Ray with 1 and 2 workers instead (speedup, Ray's overhead)")
     bench.add_argument("--mpc", action="store_true",
                        help="time the MPC planner's solves instead (per replan over three large turns: ms, "
-                            "iterations)")
+                            "iterations), then the planner live beside the 1 kHz loop with a browser")
     bench.add_argument("--seconds", type=float, default=None,
                        help="with --loop, --dynamics or --headless: simulated seconds per run (default 10; "
-                            "20 with --headless)")
+                            "20 with --headless); with --mpc: the live run's wall-clock length (default 12)")
     bench.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override a scenario key of every run, e.g. --set 'core=\"python\"' (the step benchmark "
                             "then still sets each measurement's own core, solver and controller)")

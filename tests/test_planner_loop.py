@@ -193,20 +193,21 @@ def test_planner_none_runs_the_one_shot_task_alone():
 
 def test_bench_mpc_reports_the_solves_per_replan(capsys):
     sets = ["duration_s=0.4", "mpc.horizon_s=1.5", "mpc.max_iterations=20", "mpc.warm_iterations=3"]
-    assert cli_main(["bench", "--mpc", "--json", "--no-browser", *(a for s in sets for a in ("--set", s))]) == 0
+    assert cli_main(["bench", "--mpc", "--json", "--no-browser", "--seconds", "3",
+                     *(a for s in sets for a in ("--set", s))]) == 0
     report = json.loads(capsys.readouterr().out)
     assert set(report["runs"]) == {"pitch_180", "roll_180", "+x_90"}
     assert report["replans"] == sum(r["replans"] for r in report["runs"].values()) >= 3
     assert 0.0 < report["solve_ms_median"] <= report["solve_ms_p99"] <= report["solve_ms_max"]
     assert 1 <= report["iterations_median"] <= 20
-    live = report["live"]  # the planner beside the 1 kHz loop, 20 target changes
-    assert live["changes"] == len(live["switch_ms"]) == 20 and not live["browser"]
+    live = report["live"]  # the planner beside the 1 kHz loop: a target change every 0.6 s of the 3 s
+    assert live["changes"] == len(live["switch_ms"]) == 5 and not live["browser"]
     assert 0.0 < live["switch_ms_median"] <= live["switch_ms_p95"] <= live["switch_ms_max"]
-    assert live["replans"] > 20 and live["loop"]["dt_ms"] == 1.0 and live["loop"]["steps"] > 10_000
+    assert live["replans"] > 5 and live["loop"]["dt_ms"] == 1.0 and live["loop"]["steps"] > 3_000
     assert cli_main(["bench", "--mpc", "--loop"]) == 2
     assert "--mpc: one benchmark at a time: --loop is given too" in capsys.readouterr().err
     for args, named in ((["--robot", "talos"], "--robot"), (["--rounds", "2"], "--rounds"),
-                        (["--seconds", "5"], "--seconds"), (["--set", 'planner="strokes"'], "--set planner"),
+                        (["--seconds", "0.5"], "--seconds"), (["--set", 'planner="strokes"'], "--set planner"),
                         (["--set", "mpc.finish_angle=3.2"], "no replan")):
         assert cli_main(["bench", "--mpc", *args]) == 2, args
         assert named in capsys.readouterr().err, args

@@ -46,17 +46,18 @@ def bench_command(args) -> int:
     args.seconds = default_seconds if given is None else given
     if args.mpc:
         from app.bench.mpc import run_mpc_benchmark
+        from app.bench.mpc_live import CHANGES, HOLD_S, run_live_benchmark
 
-        unused = {"--robot": args.robot != "g1", "--seconds": given is not None, "--rounds": args.rounds is not None,
+        unused = {"--robot": args.robot != "g1", "--rounds": args.rounds is not None,
                   "--set planner": any(s.split("=", 1)[0].strip() == "planner" for s in args.set)}
         for option, is_given in unused.items():
             if is_given:
                 raise ConfigError(option.split()[0], f"bench --mpc times G1's large turns with planner = \"mpc\": "
                                                      f"{option} does not apply")
+        changes = CHANGES if given is None else \
+            round(check_float("--seconds", given, minimum=2 * HOLD_S, maximum=600.0) / HOLD_S)
         report = run_mpc_benchmark(overrides=args.set)
-        from app.bench.mpc_live import run_live_benchmark
-
-        report["live"] = run_live_benchmark(overrides=args.set, browser=not args.no_browser)
+        report["live"] = run_live_benchmark(overrides=args.set, browser=not args.no_browser, changes=changes)
         if not args.json:
             print(mpc_line(report))
     elif args.dynamics:

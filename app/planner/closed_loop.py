@@ -180,6 +180,7 @@ class PlanningController(DelegatingController):
         self._urgent = True  # the next request is for a new goal: it supersedes any being solved
         self._owed = False  # a period went by while the planner was busy: a request as soon as it is free
         self._fresh = False  # a plan came back in this replanning period
+        self._aged = False  # a bad plan aged the plan kept in this period
         self._switched_at: float | None = None  # wall clock of the last new goal, until a plan for it is tracked
         self._switching = False
         self._state = "idle"  # what the last step did (PlannerStatus.state)
@@ -264,8 +265,8 @@ class PlanningController(DelegatingController):
             return strokes.step(q, features, hold)
         self._watch_progress(to_target, t)
         if not self._stalled:
-            self._exchange(lambda: PlanRequest(t, q.copy(), self.v_prev.copy(), target, self.tracker.plan,
-                                               plan_goal(R, [*self._waypoints, self._goal])[1]))
+            self._exchange(target, lambda: PlanRequest(t, q.copy(), self.v_prev.copy(), target, self.tracker.plan,
+                                                       plan_goal(R, [*self._waypoints, self._goal])[1]))
         if not self._stalled and self.tracker.apply(strokes.core, t):
             if self._fallback:
                 self._leave_fallback()
@@ -283,12 +284,13 @@ class PlanningController(DelegatingController):
         self._count("fallback")
         return strokes.step(q, features, hold)
 
-    def _exchange(self, request) -> None:
+    def _exchange(self, target: np.ndarray, request) -> None:
         """Requests and plans, once a step: a request every replanning period (at once for a new goal, `urgent`:
         it supersedes the one being solved); a period in which nothing came back while a request is being solved
         is late (the tracker ages its plan), and the next request goes out as soon as the planner is free. The
         newest plan back is offered to the tracker. Headless, a request's plan is back in the same step.
-        `request()` makes the request (only when one goes out: most steps send none)."""
+        `request()` makes the request (only when one goes out: most steps send none). A live plan that heads
+        for another target than `target` (solved before the target changed) is dropped."""
         src, k = self.source, self._steps - 1
         live = not src.deterministic
         answer = src.poll() if live else Answer(None, False, "")  # everything a live source says this step
@@ -304,7 +306,7 @@ class PlanningController(DelegatingController):
                 self._owed = True
             else:
                 send = True
-            self._fresh = False
+            self._fresh = self._aged = False
         elif self._owed and not answer.busy and not answer.health:
             self._next_replan = k + period
             send = True
@@ -313,9 +315,14 @@ class PlanningController(DelegatingController):
             self._urgent = self._owed = False
         self._busy = live and (answer.busy or send)
         plan = answer.plan if live else src.take()
+        if plan is not None and live and _angle(plan.R_goal, target) > 1e-9:
+            plan = None
         if plan is not None:
             self._fresh = True
             self._record(plan)
+            if plan.status in ("failed", "unsafe") and self._aged:
+                return  # a plan kept is aged once a period, however many bad ones come (a new goal's chunks)
+            self._aged = plan.status in ("failed", "unsafe")
             if self.tracker.offer(plan) and self._switched_at is not None:
                 self.switch_latencies.append(time.perf_counter() - self._switched_at)
                 self._switched_at = None
@@ -406,8 +413,11 @@ class PlanningController(DelegatingController):
         self._kept_state = (a.busy, a.health)
         out = {"busy": a.busy, "health": a.health, "plan": None, "preview": None}
         if a.plan is not None:
-            t = (self._steps - 1) * self.settings.dt
-            seconds = (self.mpc.max_plan_age + 2) * self.mpc.live_replan_s + 2 * self.settings.dt
+            dt = self.settings.dt
+            t = (self._steps - 1) * dt
+            # the tracker drops a plan after max_plan_age periods without a better one, counted from the first
+            # period's end: it is read for at most max_plan_age + 2 periods
+            seconds = ((self.mpc.max_plan_age + 2) * self.source.replan_steps(dt, self.mpc) + 2) * dt
             out["plan"] = a.plan.window(t, seconds).to_json()
             if t - self._previewed >= PREVIEW_KEPT_S:  # for a replay's drawing only: 10 a second suffice
                 out["preview"] = self.preview().tolist()

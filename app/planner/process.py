@@ -1,5 +1,5 @@
-"""The planner beside a live loop: its own process, at normal priority (below the loop's), so that a solve of
-20-150 ms never runs inside a 1 ms control step.
+"""The planner beside a live loop: its own process, below the loop's priority and above the browser's, so that a
+solve of 20-150 ms never runs inside a 1 ms control step.
 
 `PlannerProcess` is a plan source as `InProcessPlans` is (`request`, `take`, `reset`), that never blocks the loop:
 a request goes into a queue and its plan comes back later, computed from the state the request carried (a plan is
