@@ -50,8 +50,9 @@ def test_a_live_session_plans_beside_the_loop_and_replans_a_changed_target():
         assert snap.plan.switches == 1 and snap.plan.switch_ms > 0.0
         assert snap.momentum_norm < 1e-6
         loop.request(cmd.SetOrientationTarget((np.radians(70.0), 0.0, np.radians(60.0))))
-        snap = loop.wait_for(lambda s: s.plan.switches == 2 and s.plan.state == "tracking", timeout=60)
-        assert len(snap.plan.attitudes) == 5  # the plan ahead, drawn with `Show plan`
+        # tracking the new target's plan, and the plan ahead (drawn with `Show plan`) while it is still ahead
+        snap = loop.wait_for(lambda s: s.plan.switches == 2 and s.plan.state == "tracking" and
+                             len(s.plan.attitudes) == 5, timeout=60)
         assert "tracking" in status_values(snap)["MPC plan"]
     wait_until(lambda: not alive(pid), 30, "the planner process stops with the loop")
 
