@@ -11,8 +11,9 @@ that bring the base no `stall_angle` closer to the target in `stall_s` are plann
 target to the strokes.
 
 Plan sources: `InProcessPlans` solves at the request, in the control step (headless runs and sweeps: a run stays
-deterministic); a planner process beside a live loop is another source with the same two calls (`request`, `take`),
-whose plans come back later, computed from an older state (a plan is a function of absolute time).
+deterministic); a planner process beside a live loop (`app.planner.process`) is asked once a step (`poll`), and
+its plans come back later, computed from an older state (a plan is a function of absolute time); a recording's
+answers are given back by `app.planner.recorded`.
 """
 
 from __future__ import annotations
@@ -75,6 +76,9 @@ class Answer:
     plan: Plan | None
     busy: bool
     health: str
+
+
+NO_ANSWER = Answer(None, False, "")  # a source with nothing to say (headless: the plan comes from `take`)
 
 
 class PlanSource:
@@ -293,7 +297,7 @@ class PlanningController(DelegatingController):
         for another target than `target` (solved before the target changed) is dropped."""
         src, k = self.source, self._steps - 1
         live = not src.deterministic
-        answer = src.poll() if live else Answer(None, False, "")  # everything a live source says this step
+        answer = src.poll() if live else NO_ANSWER  # everything a live source says this step
         self.answer = answer if live else None
         period = src.replan_steps(self.settings.dt, self.mpc)
         send = False

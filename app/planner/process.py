@@ -32,12 +32,18 @@ import numpy as np
 
 from app.config.controller import PlannerSettings
 from app.ipc.channel import LatestValue
-from app.planner.closed_loop import Answer, PlanRequest, PlanSource
+from app.planner.closed_loop import PlanRequest, PlanSource
 from app.planner.planner import REG_INIT, Plan
-from app.record.recorder import blocked_stop_signals, describe_exit, ignore_stop_signals, normal_priority
+from app.record.recorder import (
+    STOP,
+    blocked_stop_signals,
+    describe_exit,
+    ignore_stop_signals,
+    normal_priority,
+    stop_process,
+)
 
 RESET = "reset"
-STOP = "stop"
 PLANNER_NICE = -9  # above the GPU process Chromium raises to -8; below the loop (FIFO, or nice -10 where not allowed)
 KEPT_PLANS = 8  # plans the process keeps to warm-start from (the loop tracks one of the last few)
 
@@ -215,10 +221,6 @@ class PlannerProcess(PlanSource):
         plan, self._newest = self._newest, None
         return plan
 
-    def poll(self) -> Answer:
-        plan = self.take()
-        return Answer(plan, self.busy, self.health())
-
     def health(self) -> str:
         """"" while the planner works; why not otherwise (starting, or gone and why)."""
         self._look()
@@ -260,14 +262,6 @@ class PlannerProcess(PlanSource):
         return self._process.pid
 
     def close(self, timeout: float = 2.0) -> None:
-        if self._process.is_alive():
-            self._requests.put(STOP)
-            self._process.join(timeout)
-        if self._process.is_alive():
-            self._process.kill()
-            self._process.join(1.0)
-        for q in (self._requests, self._status):
-            q.close()
-            q.cancel_join_thread()
+        stop_process(self._process, self._requests, timeout, (self._requests, self._status))
         self._channel.close()
 

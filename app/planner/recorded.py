@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from app.planner.closed_loop import Answer, PlanRequest, PlanSource
+import dataclasses
+
+from app.planner.closed_loop import NO_ANSWER, Answer, PlanRequest, PlanSource
 from app.planner.planner import Plan
 
 
@@ -17,7 +19,7 @@ class RecordedPlans(PlanSource):
     def __init__(self, events: list[tuple[int, Answer]], steps):
         self._events = {step: answer for step, answer in events}
         self._steps = steps
-        self._last = Answer(None, False, "")
+        self._last = NO_ANSWER
 
     def request(self, req: PlanRequest, urgent: bool = False) -> None:
         pass
@@ -28,7 +30,7 @@ class RecordedPlans(PlanSource):
     def poll(self) -> Answer:
         answer = self._events.get(self._steps())
         if answer is None:
-            return Answer(None, self._last.busy, self._last.health)
+            return dataclasses.replace(self._last, plan=None)
         self._last = answer
         return answer
 

@@ -174,15 +174,21 @@ class RecorderProcess:
         return path, reason
 
     def close(self, timeout: float = 8.0) -> None:
-        if self._process.is_alive():
-            self.queue.put(STOP)
-            self._process.join(timeout)
-        if self._process.is_alive():
-            self._process.kill()
-            self._process.join(1.0)
-        for q in (self.queue, self.status):
-            q.close()
-            q.cancel_join_thread()
+        stop_process(self._process, self.queue, timeout, (self.queue, self.status))
+
+
+def stop_process(process, inbox, timeout: float, queues) -> None:
+    """A child process told to stop through `inbox` (STOP), waited for up to `timeout`, killed if it lingers;
+    its `queues` closed without waiting on what they still hold."""
+    if process.is_alive():
+        inbox.put(STOP)
+        process.join(timeout)
+    if process.is_alive():
+        process.kill()
+        process.join(1.0)
+    for q in queues:
+        q.close()
+        q.cancel_join_thread()
 
 
 class blocked_stop_signals:

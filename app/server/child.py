@@ -62,8 +62,9 @@ def run_loop(spec: LoopSpec, commands, replies, channel_name: str, stop, finishe
                 publisher.now()  # the operator hears of a failed recording at once
             if now >= next_health:
                 next_health = now + HEALTH_CHECK_S
-                if session.planner_health() != health:  # the planner ready, or gone: said at once
-                    health = session.planner_health()
+                now_health = session.planner_health()
+                if now_health != health:  # the planner ready, or gone: said at once
+                    health = now_health
                     publisher.now()
             wants = session.wants_step()
             remaining = pacer.due - time.perf_counter() if wants else 0.05
