@@ -97,6 +97,19 @@ def page(app, browser):
         context.close()
 
 
+# A value typed key by key into a field, Enter and a click on Start, all in one task of the page, as a loaded page
+# handles the events queued while it was busy (React sees the input through the value's native setter).
+AT_ONCE = """(el, text) => {
+  const set = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, 'value').set;
+  for (let n = 1; n <= text.length; n++) {
+    set.call(el, text.slice(0, n));
+    el.dispatchEvent(new Event('input', {bubbles: true}));
+  }
+  el.form.requestSubmit();
+  [...document.querySelectorAll('button')].find((b) => b.textContent.trim() === 'Start').click();
+}"""
+
+
 def goal_deg(app) -> np.ndarray:
     return np.degrees(app.loop.latest().goal_rpy)
 
@@ -221,6 +234,20 @@ class TestLiveApp:
         expect(page.get_by_text(re.compile(r"^STOPPED at rest after [\d.]+ s of braking"))).to_be_visible()
         page.get_by_role("button", name="Start").click()
         wait_status(page, "Run state", lambda v: v == "running")  # stopped until it runs again
+
+    def test_a_target_typed_entered_and_started_at_once_is_not_lost(self, app, page):
+        """Keystrokes, Enter and a click on Start within viser's 50 ms send throttle (a loaded machine's page
+        handles queued events together): the target is committed, whole, before Start."""
+        take_control(app, page)
+        t0 = time.time()
+        field(page, "Target yaw (deg)").evaluate(AT_ONCE, "-20")
+        wait_until(lambda: sent_after(app, t0, cmd.Start), what="Start received")
+        wait_until(lambda: abs(goal_deg(app)[2] + 20.0) < 1e-9, what="yaw -20 applied")
+        received = [c for t, c in list(app.commands_received) if t > t0]
+        kinds = [type(c) for c in received if isinstance(c, (cmd.SetOrientationTarget, cmd.Start))]
+        assert kinds == [cmd.SetOrientationTarget, cmd.Start], received
+        target = next(c for c in received if isinstance(c, cmd.SetOrientationTarget))
+        assert round(np.degrees(target.rpy[2]), 9) == -20.0, received
 
     def test_escape_stops_from_a_field_and_from_the_scene(self, app, page):
         """Issue 19, 9: Escape presses Stop wherever the page has focus, without moving the 3D view."""
