@@ -87,6 +87,49 @@ def test_compiled_solve_equals_the_python_solve(robot, planners):
         assert abs(a.min_distance - b.min_distance) < 1e-9
 
 
+def test_a_guarded_solve_keeps_the_pairs_the_unguarded_one_cuts_through(robot, planners):
+    """A new goal mid-turn: five FDDP iterations bring a pair under the plan bound; guarded (as live), the same five
+    keep it, in both models alike."""
+    A, B = pin.rpy.rpyToMatrix(*np.radians([0.0, 40.0, 40.0])), pin.rpy.rpyToMatrix(*np.radians([-100.0, -90.0, -70.0]))
+    plans = {}
+    for planner in planners:
+        P = planner.planned
+        planner.reset()
+        first = planner.plan(robot.q_d, np.zeros(robot.nv), A)
+        phi, theta, w, _ = first.state_at(0.3)
+        q, v = robot.q_d.copy(), np.zeros(robot.nv)
+        q[7 + P], v[6 + P] = theta, w
+        q[3:7] = pin.Quaternion(first.R_ref @ pin.exp3(phi)).coeffs()
+        for guard in (False, True):
+            planner.reset()
+            planner.plan(robot.q_d, np.zeros(robot.nv), A)  # the first goal's chart again
+            plans[planner.settings.model, guard] = planner.plan(q, v, B, t=0.3, warm=first, iterations=5, reg=1e-3,
+                                                                guard=guard)
+    for model in ("python", "compiled"):
+        cut, kept = plans[model, False], plans[model, True]
+        assert cut.status == "unsafe" and cut.min_distance < planners[0].d_unsafe, (model, cut.min_distance)
+        assert kept.status == "iteration_limit" and kept.min_distance >= planners[0].d_unsafe, model
+        assert kept.iterations == 5 and kept.cost < cut.cost
+    a, b = plans["python", True], plans["compiled", True]
+    assert np.abs(a.xs - b.xs).max() < 1e-8 and np.abs(a.us - b.us).max() < 1e-6
+
+
+def test_a_guarded_solve_from_a_warm_start_that_cuts_through_starts_braking(robot, planners):
+    """A previous plan whose rollout from here drives the joints through the body (every joint at its acceleration
+    bound, no feedback): unguarded, the solve starts from it and stays in collision; guarded, from the braking
+    guess, and keeps the bound."""
+    goal = pin.rpy.rpyToMatrix(*np.radians([0.0, 40.0, 40.0]))
+    for planner in planners:
+        planner.reset()
+        first = planner.plan(robot.q_d, np.zeros(robot.nv), goal)
+        flat_out = dataclasses.replace(first, us=np.repeat(planner.bounds.a_limit[None], len(first.us), axis=0),
+                                       K=np.zeros_like(first.K))
+        cut, kept = (planner.plan(robot.q_d, np.zeros(robot.nv), goal, warm=flat_out, iterations=1, guard=guard)
+                     for guard in (False, True))
+        assert cut.status == "unsafe" and cut.min_distance < 0.0, planner.settings.model
+        assert kept.status == "iteration_limit" and kept.min_distance >= planner.d_unsafe, planner.settings.model
+
+
 def _fd(f, x, eps=1e-6):
     return np.array([(f(x + eps * e) - f(x - eps * e)) / (2 * eps) for e in np.eye(len(x))]).T
 

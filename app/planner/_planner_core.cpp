@@ -97,10 +97,12 @@ struct PlannerCore {
 
   // From x0, the guess rolled out under the policy u_k = clip(us_k - K_k (x_k - xs_k), +-a_limit) (K: knots*m x nx,
   // zero for the controls alone): every FDDP iterate is a rollout. At most `iterations`, from the regularization
-  // `init_reg`: (xs, us, K, iterations, cost, converged, error, closest pair per knot, final regularization); error
-  // "" unless the solver threw.
+  // `init_reg`: (xs, us, K, iterations, cost, converged, error, closest pair per knot, final regularization, iterates
+  // undone); error "" unless the solver threw. `d_guard` finite: guarded, as planner.py's _solve (iterate by
+  // iterate; an iterate that brings a pair under d_guard is undone, the regularization raised tenfold; a guess that
+  // does not keep d_guard is returned untouched).
   nb::tuple solve(Array1 x0, Array2 us_in, Array2 xs_in, Array2 K_in, int iterations, double th_stop,
-                  double init_reg) {
+                  double init_reg, double d_guard) {
     const std::size_t N = problem->get_T(), mm = m(), nxx = static_cast<std::size_t>(nx());
     if (us_in.shape(0) != N || us_in.shape(1) != mm) throw nb::value_error("us: knots x planned joints");
     if (xs_in.shape(0) != N || xs_in.shape(1) != nxx) throw nb::value_error("xs: knots x nx");
@@ -112,6 +114,8 @@ struct PlannerCore {
     std::string error;
     Matrix X, U, K;
     Vector d_min;
+    std::size_t spent = 0, undone = 0;
+    double cost = NAN, reg = init_reg;
     {
       nb::gil_scoped_release release;
       xs[0] = x;
@@ -124,16 +128,53 @@ struct PlannerCore {
         xs[k + 1].resize(static_cast<Eigen::Index>(nxx));
         runner->step(xs[k], us[k], xs[k + 1]);
       }
+      std::vector<Vector> kept_x = xs, kept_u = us;
+      std::vector<Matrix> kept_K(N);
+      for (std::size_t k = 0; k < N; ++k) {
+        kept_K[k] = Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+            K_in.data() + k * mm * nxx, static_cast<Eigen::Index>(mm), static_cast<Eigen::Index>(nxx));
+      }
+      const bool guarded = std::isfinite(d_guard);
       try {
         problem->set_x0(x);
         solver->set_th_stop(th_stop);
-        converged = solver->solve(xs, us, static_cast<std::size_t>(iterations), true, init_reg);
+        if (!guarded) {
+          converged = solver->solve(xs, us, static_cast<std::size_t>(iterations), true, init_reg);
+        } else {
+          cost = problem->calc(kept_x, kept_u);
+          double d_kept = closest(kept_x);
+          for (int i = 0; i < iterations && !converged && d_kept >= d_guard; ++i) {
+            const bool done = solver->solve(kept_x, kept_u, 1, true, reg);
+            ++spent;
+            const double d = closest(solver->get_xs());
+            if (d < d_guard) {
+              reg = std::min(10.0 * std::max(reg, solver->get_preg()), solver->get_reg_max());
+              ++undone;
+              continue;
+            }
+            converged = done;
+            kept_x = solver->get_xs();
+            kept_u = solver->get_us();
+            kept_K.assign(solver->get_K().begin(), solver->get_K().end());
+            cost = solver->get_cost();
+            reg = solver->get_preg();
+            d_kept = d;
+          }
+        }
       } catch (const std::exception& e) {
         error = e.what();
       }
-      const auto& sx = solver->get_xs();
-      const auto& su = solver->get_us();
-      const auto& sK = solver->get_K();
+      if (!guarded) {  // where the solver stopped, thrown or not
+        kept_x = solver->get_xs();
+        kept_u = solver->get_us();
+        kept_K.assign(solver->get_K().begin(), solver->get_K().end());
+        spent = solver->get_iter();
+        cost = solver->get_cost();
+        reg = solver->get_preg();
+      }
+      const auto& sx = kept_x;
+      const auto& su = kept_u;
+      const auto& sK = kept_K;
       X.resize(static_cast<Eigen::Index>(N + 1), nx());
       U.resize(static_cast<Eigen::Index>(N), static_cast<Eigen::Index>(mm));
       K.resize(static_cast<Eigen::Index>(N * mm), nx());
@@ -149,8 +190,17 @@ struct PlannerCore {
                               : -INFINITY;
       }
     }
-    return nb::make_tuple(out_matrix(X), out_matrix(U), out_matrix(K), solver->get_iter(), solver->get_cost(),
-                          converged, error, out_vector(d_min), solver->get_preg());
+    return nb::make_tuple(out_matrix(X), out_matrix(U), out_matrix(K), spent, cost, converged, error,
+                          out_vector(d_min), reg, undone);
+  }
+
+  double closest(const std::vector<Vector>& X) const {
+    const Eigen::Index mm = static_cast<Eigen::Index>(m());
+    double d = INFINITY;
+    for (const auto& x : X) {
+      d = std::min(d, x.allFinite() ? shared->kin->distances(x.segment(3, mm)).minCoeff() : -INFINITY);
+    }
+    return d;
   }
 
   // One knot at (x, u): u None is the knot without motion (as the terminal one). A dict of calc's and calcDiff's
@@ -206,7 +256,8 @@ NB_MODULE(_planner_core, m) {
       .def("set_goal", &PlannerCore::set_goal, nb::arg("phi_goal"), "The goal in the chart: R_goal = R_ref exp3(phi_goal).")
       .def("set_held", &PlannerCore::set_held, nb::arg("q_joints"), "The joints that are not planned (all n joints).")
       .def("solve", &PlannerCore::solve, nb::arg("x0"), nb::arg("us"), nb::arg("xs"), nb::arg("K"),
-           nb::arg("iterations"), nb::arg("th_stop"), nb::arg("init_reg") = 1e-9)
+           nb::arg("iterations"), nb::arg("th_stop"), nb::arg("init_reg") = 1e-9,
+           nb::arg("d_guard") = -INFINITY)
       .def("knot", &PlannerCore::knot, nb::arg("x"), nb::arg("u").none(), nb::arg("terminal"))
       .def("distances", &PlannerCore::distances, nb::arg("theta"))
       .def("omega", &PlannerCore::omega, nb::arg("theta"), nb::arg("w"));

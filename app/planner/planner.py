@@ -215,19 +215,24 @@ class Planner:
         return True
 
     def _solve(self, x0: np.ndarray, us: np.ndarray, xs: np.ndarray, K: np.ndarray, iterations: int,
-               q_joints: np.ndarray, reg: float):
-        """(xs, us, K, iterations, cost, status, closest pair per knot, final regularization) from `x0`, the guess
+               q_joints: np.ndarray, reg: float, d_guard: float = -np.inf):
+        """(xs, us, K, iterations, cost, status, closest pair per knot, final regularization, iterates undone) from
+        `x0`, the guess
         rolled out under the policy `u = clip(us - K (x - xs))`: every FDDP iterate is then a rollout, a plan
-        wherever it stops. `reg`: FDDP's regularization to start from."""
+        wherever it stops. `reg`: FDDP's regularization to start from. `d_guard` finite: guarded, iterate by
+        iterate; an iterate that brings a pair under `d_guard` is undone, and the next try starts from ten times
+        the regularization (FDDP's soft collision cost lets its first steps toward a new goal cut through the
+        capsules: measured, a third of a live new goal's first plans); a guess that does not keep `d_guard` is
+        returned untouched, with no iteration."""
         th_stop = 1e-6
         N, m, nx = len(us), len(self.planned), self.nx
         if self.core is not None:
             self.core.set_held(q_joints)
-            xs, us, K, it, cost, converged, error, d_knots, reg = self.core.solve(
+            xs, us, K, it, cost, converged, error, d_knots, reg, undone = self.core.solve(
                 x0, np.ascontiguousarray(us), np.ascontiguousarray(xs), np.ascontiguousarray(K.reshape(N * m, nx)),
-                iterations, th_stop, reg)
+                iterations, th_stop, reg, d_guard)
             status = "failed" if error else ("ok" if converged else "iteration_limit")
-            return xs, us, K.reshape(N, m, nx), it, cost, status, d_knots, reg
+            return xs, us, K.reshape(N, m, nx), it, cost, status, d_knots, reg, undone
         self.kin.set_held(q_joints)
         self.problem.x0 = x0
         lim = self.bounds.a_limit
@@ -236,22 +241,49 @@ class Planner:
             guess_u.append(np.clip(us[k] - K[k] @ (guess_x[k] - xs[k]), -lim, lim))
             guess_x.append(self.running[0].step(guess_x[k], guess_u[k]))
         self.solver.th_stop = th_stop
+        converged, spent, undone, cost = False, 0, 0, float("nan")
         try:
-            status = "ok" if self.solver.solve(guess_x, guess_u, iterations, True, reg) else "iteration_limit"
+            if not np.isfinite(d_guard):
+                converged = self.solver.solve(guess_x, guess_u, iterations, True, reg)
+                guess_x, guess_u, K = list(self.solver.xs), list(self.solver.us), np.array(self.solver.K)
+                spent, cost, reg = self.solver.iter, float(self.solver.cost), float(self.solver.preg)
+            else:
+                cost, d_kept = float(self.problem.calc(guess_x, guess_u)), self._closest(guess_x)
+                while spent < iterations and not converged and d_kept >= d_guard:
+                    done = self.solver.solve(guess_x, guess_u, 1, True, reg)
+                    spent += 1
+                    d = self._closest(self.solver.xs)
+                    if d < d_guard:
+                        reg = min(10.0 * max(reg, self.solver.preg), self.solver.reg_max)
+                        undone += 1
+                        continue
+                    converged = done
+                    guess_x, guess_u, K = list(self.solver.xs), list(self.solver.us), np.array(self.solver.K)
+                    cost, reg, d_kept = float(self.solver.cost), float(self.solver.preg), d
+            status = "ok" if converged else "iteration_limit"
         except Exception:
             status = "failed"
-        xs, us = np.array(self.solver.xs), np.array(self.solver.us)
-        K = np.array(self.solver.K).reshape(N, m, nx)
+            if not np.isfinite(d_guard):  # where the solver stopped
+                guess_x, guess_u, K = list(self.solver.xs), list(self.solver.us), np.array(self.solver.K)
+                spent, cost, reg = self.solver.iter, float(self.solver.cost), float(self.solver.preg)
+        xs, us = np.array(guess_x), np.array(guess_u)
         d_knots = np.array([self.kin.distances(x[3:3 + m]).min() if np.isfinite(x).all() else -np.inf for x in xs])
-        return xs, us, K, self.solver.iter, float(self.solver.cost), status, d_knots, float(self.solver.preg)
+        return xs, us, np.asarray(K).reshape(N, m, nx), spent, cost, status, d_knots, reg, undone
+
+    def _closest(self, xs) -> float:
+        m = len(self.planned)
+        return min(float(self.kin.distances(x[3:3 + m]).min()) if np.isfinite(x).all() else -np.inf for x in xs)
 
     def plan(self, q: np.ndarray, v: np.ndarray, goal_R: np.ndarray, t: float = 0.0, warm: Plan | None = None,
-             anchor: np.ndarray | None = None, iterations: int | None = None, reg: float = REG_INIT) -> Plan:
+             anchor: np.ndarray | None = None, iterations: int | None = None, reg: float = REG_INIT,
+             guard: bool = False) -> Plan:
         """Solve from `q` and the joint velocities in `v` (nv) at time `t`, toward the base attitude `goal_R`
         (`anchor`: for a new goal, the attitude halfway along the way to turn, default the shortest way's).
         `iterations`: at most this many, in place of the settings' (cold, new goal or warm); `reg`: FDDP's
         regularization to start from (a solve continued from a plan starts from the one it ended with, in
-        `extras["reg"]`: its first iterations are not spent raising it again)."""
+        `extras["reg"]`: its first iterations are not spent raising it again). `guard`: no iterate that brings a
+        pair under the plan bound (`d_unsafe`), from a guess that keeps it (`_solve`): the previous plan's, else
+        the braking guess, else (the robot itself that close) unguarded. Live, each plan sent is then safe."""
         s, P, m = self.settings, self.planned, len(self.planned)
         R = pin.Quaternion(q[3:7]).normalized().matrix()
         new_goal = self._set_goal(R, np.asarray(goal_R, dtype=float), anchor)
@@ -270,25 +302,40 @@ class Planner:
             # The previous plan from the new start time, under its own feedback: rolled out from x0 it stays near
             # the path that plan found (the shifted controls alone drift from a start off that path, and a few
             # iterations do not bring a guess back out of the capsules).
-            us, xs, K = warm.policy(t, N, h, self.R_ref)
+            guess = warm.policy(t, N, h, self.R_ref)
         else:
-            # From a moving start, a guess that brings the joints to rest where they are (zero accelerations would
-            # carry them on at their speed for the whole horizon).
-            us, xs, K = np.zeros((N, m)), np.repeat(np.concatenate([x0[:3 + m], np.zeros(m)])[None], N, axis=0), \
-                np.zeros((N, m, self.nx))
-            K[:, :, 3 + m:] = np.eye(m) / s.brake_s
+            guess = self._braking(x0)
         if iterations is None:
             iterations = s.max_iterations if not warm_ok else (s.switch_iterations if new_goal else
                                                                s.warm_iterations)
+        q_joints = np.ascontiguousarray(q[7:], dtype=float)
         start = time.perf_counter()
-        xs, us, K, it, cost, status, d_knots, reg = self._solve(x0, us, xs, K, iterations,
-                                                                np.ascontiguousarray(q[7:], dtype=float), reg)
+        d_guard = self.d_unsafe if guard else -np.inf
+        xs, us, K, it, cost, status, d_knots, reg, undone = self._solve(x0, *guess, iterations, q_joints, reg, d_guard)
+        if guard and it == 0 < iterations and warm_ok:
+            # The previous plan, rolled out from here, cuts through the capsules (a plan that has not been tracked
+            # for a while: its feedback from a state far from its path): from the braking guess instead.
+            xs, us, K, it, cost, status, d_knots, reg, undone = self._solve(x0, *self._braking(x0), iterations,
+                                                                            q_joints, reg, d_guard)
+        if guard and it == 0 < iterations:  # no guess keeps the bound: unguarded, to come out
+            xs, us, K, it, cost, status, d_knots, reg, undone = self._solve(x0, *self._braking(x0), iterations,
+                                                                            q_joints, reg, -np.inf)
         elapsed = time.perf_counter() - start
         if not (np.isfinite(xs).all() and np.isfinite(us).all()):
             status = "failed"
         plan = self._make_plan(t, q, xs, us, K, elapsed, status, it, cost, d_knots)
         plan.extras["reg"] = float(reg)
+        plan.extras["undone"] = int(undone)  # of its iterations (guarded): the plan moved only if fewer
         return plan
+
+    def _braking(self, x0: np.ndarray):
+        """From a moving start, a guess that brings the joints to rest where they are (zero accelerations would
+        carry them on at their speed for the whole horizon): (us, xs, K)."""
+        N, m = self.settings.knots, len(self.planned)
+        us, xs = np.zeros((N, m)), np.repeat(np.concatenate([x0[:3 + m], np.zeros(m)])[None], N, axis=0)
+        K = np.zeros((N, m, self.nx))
+        K[:, :, 3 + m:] = np.eye(m) / self.settings.brake_s
+        return us, xs, K
 
     def _make_plan(self, t, q, xs, us, K, elapsed, status, iterations, cost, d_knots) -> Plan:
         attitudes = np.array([self.R_ref @ pin.exp3(x[:3]) for x in xs]) if status != "failed" else \

@@ -11,9 +11,11 @@ the loop tracks; what crosses back is the plan without its gains (`Plan.light`),
 
 Live, a solve runs in chunks of at most `mpc.live_chunk_iterations` iterations, each continued from the last (with
 FDDP's regularization where it ended), and the process looks for a newer request between two: a new goal waits for
-at most one chunk of the solve under way. A new goal's plan is sent after every chunk (its first within ~20 ms),
-and FDDP starts it from the regularization `mpc.live_init_reg`, not its own 1e-9, which spends the first 8
-iterations raising it.
+at most one chunk of the solve under way. A new goal's plan is sent after its first iteration that moves it (about
+8 ms), then after every chunk, and FDDP starts it from the regularization `mpc.live_init_reg`, not its own 1e-9,
+which spends the first 8 iterations raising it. Every live solve is guarded (`Planner.plan`): an iterate that would
+bring a pair under the plan bound is undone, so that what is sent is as safe as what it started from (unguarded, the
+first iterates toward a new goal cut through the capsules a third of the time, and were not tracked).
 
 Failures follow the app's rules: a planner that dies (or cannot start) is reported by `health`, by name and exit
 status, and the loop goes on with the strokes; it is never restarted behind the operator's back.
@@ -96,16 +98,18 @@ def _serve(robot_name: str, settings: PlannerSettings, d_s: float, requests, sta
         budget = (settings.max_iterations if warm is None else settings.switch_iterations) if first else \
             settings.warm_iterations
         chunk = -(-budget // -(-budget // settings.live_chunk_iterations))  # equal chunks of at most that many
-        done = 0
+        done, moved = 0, False
         reg = settings.live_init_reg if first else REG_INIT
-        while True:  # a new goal: a first plan quickly, then on from it on the same state, each one sent
+        while True:  # a new goal: a first plan after one iteration, then on from it on the same state, each sent
             plan = planner.plan(req.q, req.v, req.goal, req.t, warm=warm, anchor=req.anchor,
-                                iterations=min(chunk, budget - done), reg=reg)
+                                iterations=min(chunk if moved or not first else 1, budget - done), reg=reg,
+                                guard=True)
             reg = plan.extras["reg"]
             done += plan.iterations
+            moved = moved or plan.iterations > plan.extras["undone"]
             final = done >= budget or plan.status in ("ok", "failed") or plan.iterations == 0
             _keep(kept, seq, plan)
-            if first or final:
+            if (first and moved) or final:
                 plans.write((seq, final, plan.light()))
             if final:
                 break
