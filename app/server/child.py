@@ -85,7 +85,7 @@ def run_loop(spec: LoopSpec, commands, replies, channel_name: str, stop, finishe
                 except queue.Empty:
                     env = None
             if answers:  # published before answering: a reply means the snapshot already shows its effect
-                publisher.now()
+                publisher.after_commands()
                 for answer in answers:
                     replies.put(answer)
             if not session.wants_step():

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import threading
 import time
 from collections import deque
 
@@ -141,14 +142,34 @@ def raise_priority(niceness: int = -10, fifo_priority: int = 10) -> str:
     """The loop shares the machine with the UI and maybe a software-rendering browser (Chromium raises its own
     GPU process to nice -8): ask the scheduler to run the loop first when it wakes. A real-time FIFO policy where
     permitted (the loop sleeps every period, and the kernel keeps 5 % of each second for everyone else), else a
-    higher nice value, else normal priority; the snapshot's `timing.priority` says which."""
+    higher nice value, else normal priority; the snapshot's `timing.priority` says which.
+
+    Every thread of the process is raised, not only the calling one (Linux schedules threads): a queue's feeder
+    thread started before, left at normal priority, was preempted by the browser while it held the GIL, and the
+    loop's wake-up waited for it, 1-6 ms (measured in `bench --mpc`: 25-33 overruns of 14000 periods, 9-20 after).
+    Threads started later inherit the policy."""
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
+        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(fifo_priority)))
         return f"SCHED_FIFO {fifo_priority}"
     except (OSError, AttributeError):
         pass
     try:
-        os.nice(niceness)
+        _each_thread(lambda tid: os.setpriority(os.PRIO_PROCESS, tid, niceness))  # Linux: a thread's id names it
     except OSError:
         return "normal"
-    return f"nice {os.nice(0)}"
+    return f"nice {os.getpriority(os.PRIO_PROCESS, 0)}"
+
+
+def _each_thread(apply) -> None:
+    """`apply(tid)` to the calling thread (0), then to this process's other threads (Linux); one that ended
+    meanwhile is skipped."""
+    apply(0)
+    try:
+        others = [int(t) for t in os.listdir("/proc/self/task") if int(t) != threading.get_native_id()]
+    except OSError:
+        return
+    for tid in others:
+        try:
+            apply(tid)
+        except ProcessLookupError:
+            pass

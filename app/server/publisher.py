@@ -2,8 +2,9 @@
 
 At 1 kHz a period has no room for a snapshot per step (building, pickling and the timing statistics cost about as
 much as the compiled step itself): snapshots go out at `publish_hz` at most, those with the capsule view and the
-active constraints (`detail`, the costly part) at `detail_hz` at most, in the idle part of the periods; a
-detailed one at once after every command and whenever the session stops stepping.
+active constraints (`detail`, the costly part) at `detail_hz` at most, in the idle part of the periods; one at once
+after every command (light while stepping, the detailed one next), and a detailed one whenever the session stops
+stepping.
 """
 
 from __future__ import annotations
@@ -50,10 +51,21 @@ class Publisher:
         self.cost[unit] = max(time.perf_counter() - t0, 0.95 * self.cost[unit])
 
     def now(self) -> None:
-        """A detailed snapshot at once (at the start, after commands, when the stepping stops)."""
+        """A detailed snapshot at once (at the start, when the stepping stops, a fault)."""
         self.pending = None
         self._write(self.session.snapshot(detail=True))
         self.last_detail = self.last
+
+    def after_commands(self) -> None:
+        """What commands changed, at once: while stepping, in a light snapshot (targets, run state, settings are
+        in it), the detailed one due at the next idle part of a period (at once, a detailed snapshot took 1.4 ms
+        and the step after it overran its period: half the overruns left in `bench --mpc`); at rest, detailed."""
+        if not self.session.wants_step():
+            self.now()
+            return
+        self.pending = None
+        self._timed("light", lambda: self._write(self.session.snapshot(detail=False)))
+        self.last_detail = self.last - self.min_detail  # due, not overdue
 
     def after_step(self, now: float) -> None:
         if not self.session.wants_step():
