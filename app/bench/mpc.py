@@ -4,6 +4,7 @@
     python -m app.bench.mpc turns [--only roll_180] [--skip-strokes] [--set mpc.KEY=VALUE] [--out FILE.jsonl]
     python -m app.bench.mpc report SWEEP_OUT_DIR            # an SO(3) sweep varied over planner: the bounds
     python -m app.bench.mpc rates                           # the two rates per body axis (issue 20, point 6)
+    python -m app.bench.mpc reach VS_SCENARIO [--starts 6]  # the least feature error any configuration reaches
 
 Every run is a scenario run (`ScenarioRunner`) with `planner` set, in-process and deterministic (the plan is
 solved every `mpc.replan_steps` control steps, in the step). `turns`: 180 deg pitch and roll, 90 deg about each of
@@ -154,8 +155,9 @@ def sweep_rows(out_dir: Path) -> list[dict]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m app.bench.mpc")
-    ap.add_argument("what", choices=("turns", "report", "rates"))
-    ap.add_argument("dir", nargs="?", type=Path, help="report: the sweep's --out directory")
+    ap.add_argument("what", choices=("turns", "report", "rates", "reach"))
+    ap.add_argument("dir", nargs="?", type=Path, help="report: the sweep's --out directory; reach: the scenario")
+    ap.add_argument("--starts", type=int, default=6, help="reach: starting points of the least squares")
     ap.add_argument("--out", type=Path, help="turns: append one JSON line per turn")
     ap.add_argument("--set", action="append", default=[], help="a scenario key of every mpc run (mpc.KEY=VALUE)")
     ap.add_argument("--skip-strokes", action="store_true")
@@ -165,6 +167,13 @@ def main(argv: list[str] | None = None) -> int:
         from app.planner.rates import main as rates_main
 
         return rates_main()
+    if a.what == "reach":
+        from app.bench.vs_reach import best_feature_error
+
+        if a.dir is None:
+            ap.error("reach needs a visual-servoing scenario")
+        print(json.dumps(best_feature_error(str(a.dir), a.starts), indent=1))
+        return 0
     if a.what == "report":
         if a.dir is None:
             ap.error("report needs the sweep's directory")
