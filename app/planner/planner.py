@@ -217,12 +217,11 @@ class Planner:
     def _solve(self, x0: np.ndarray, us: np.ndarray, xs: np.ndarray, K: np.ndarray, iterations: int,
                q_joints: np.ndarray, reg: float, d_guard: float = -np.inf):
         """(xs, us, K, iterations, cost, status, closest pair per knot, final regularization, iterates undone) from
-        `x0`, the guess
-        rolled out under the policy `u = clip(us - K (x - xs))`: every FDDP iterate is then a rollout, a plan
-        wherever it stops. `reg`: FDDP's regularization to start from. `d_guard` finite: guarded, iterate by
-        iterate; an iterate that brings a pair under `d_guard` is undone, and the next try starts from ten times
-        the regularization (FDDP's soft collision cost lets its first steps toward a new goal cut through the
-        capsules: measured, a third of a live new goal's first plans); a guess that does not keep `d_guard` is
+        `x0`, the guess rolled out under the policy `u = clip(us - K (x - xs))`: every FDDP iterate is then a
+        rollout, a plan wherever it stops. `reg`: FDDP's regularization to start from. `d_guard` finite: guarded,
+        iterate by iterate; an iterate that brings a pair under `d_guard` is undone, and the next try starts from
+        ten times the regularization (FDDP's soft collision cost lets its first steps toward a new goal cut through
+        the capsules: measured, a third of a live new goal's first plans); a guess that does not keep `d_guard` is
         returned untouched, with no iteration."""
         th_stop = 1e-6
         N, m, nx = len(us), len(self.planned), self.nx
