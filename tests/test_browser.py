@@ -254,7 +254,14 @@ class TestLiveApp:
         take_control(app, page)
         client = client_of(app)[1]
         camera = np.array(client.camera.position)
+        t_typed = time.time()
         type_in(page, "Target yaw (deg)", "20")
+        try:
+            wait_until(lambda: abs(goal_deg(app)[2] - 20.0) < 1e-9, what="yaw 20 applied")
+        except AssertionError as e:  # seen once on a loaded machine: say where the typed target stopped
+            raise AssertionError(f"{e}: the field holds {status(page, 'Target yaw (deg)')!r}; the app received "
+                                 f"{[c for t, c in list(app.commands_received) if t > t_typed]}; notifications "
+                                 f"{notifications(page)}") from None
         page.get_by_role("button", name="Start").click()
         app.loop.wait_for(lambda s: np.max(np.abs(s.v[6:])) > 0.05, timeout=UI_TIMEOUT_S)
         for where in ("field", "scene"):

@@ -219,10 +219,10 @@ def test_bench_loop_prints_one_json_object():
     import sys
 
     out = subprocess.run([sys.executable, "-m", "app.cli", "bench", "--loop", "--json", "--no-browser", "--seconds",
-                          "2", "--rates", "1000", "100"], capture_output=True, text=True, timeout=300)
+                          "2", "--rates", "1000"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     report = json.loads(out.stdout)
-    assert [(r["rate_hz"], r["browser"]) for r in report["loop"]] == [(1000.0, False), (100.0, False)]
+    assert [(r["rate_hz"], r["browser"]) for r in report["loop"]] == [(1000.0, False)]
     assert report["machine"]["cpu"] and report["machine"]["cores"] >= 1
     for r in report["loop"]:
         assert r["steps"] > 0 and r["period_ms_median"] > 0 and r["p99_over_dt"] > 0

@@ -136,6 +136,9 @@ def _rss_mb(pid: int) -> float:
     return float("nan")
 
 
+MEMORY_RUN_FACTOR = 6.0  # the memory run lasts this many times a measured run (the default 10 s: a minute)
+
+
 def memory_without_recorder(seconds: float = 60.0, robot: str = "g1", rate_hz: float = 1000.0) -> dict:
     """The loop's resident memory over `seconds` of a recorded session whose recorder was killed at the start: a
     loop that went on queuing records for a dead recorder grew by about 6 MB a minute."""
@@ -185,7 +188,7 @@ def run_loop_benchmark(seconds: float = 10.0, robot: str = "g1", rates=RATES_HZ,
     rec = recording_cost(robot=robot)
     log(f"bench loop: recording costs {rec['record_ms_mean']:.3f} ms per step, {100 * rec['record_over_step']:.1f} % "
         f"of the step ({rec['step_ms_median']:.3f} ms)")
-    memory = memory_without_recorder(robot=robot)
+    memory = memory_without_recorder(seconds=MEMORY_RUN_FACTOR * seconds, robot=robot)
     log(f"bench loop: without its recorder the loop grew {memory['growth_mb_per_minute']:.2f} MB a minute "
         f"({memory['queued_after_failure']} items queued after the failure)")
     return {"machine": machine(), "loop": runs, "seconds_per_run": seconds,
