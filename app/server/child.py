@@ -84,8 +84,8 @@ def run_loop(spec: LoopSpec, commands, replies, channel_name: str, stop, finishe
                     env = commands.get_nowait()
                 except queue.Empty:
                     env = None
-            if answers:  # published before answering: a reply means the snapshot already shows its effect
-                publisher.after_commands()
+            if answers:  # published before answering: a reply means the snapshot already shows its effect (while
+                publisher.after_commands()  # stepping, the camera image and the capsules come with the next detail)
                 for answer in answers:
                     replies.put(answer)
             if not session.wants_step():
