@@ -23,7 +23,6 @@ def best_feature_error(scenario_path: str, starts: int = 6, seed: int = 0) -> di
     from scipy.optimize import least_squares
 
     from app.config.scenario import load_scenario
-    from app.model.camera import project_points
     from app.rig import Rig, resolve_target
 
     scenario = load_scenario(scenario_path)
@@ -44,13 +43,12 @@ def best_feature_error(scenario_path: str, starts: int = 6, seed: int = 0) -> di
         q[3:7] = pin.Quaternion(pin.exp3(z[:3]) @ R0).coeffs()
         q[:3] = 0.0
         q[:3] = com0 - pin.centerOfMass(model, data, q)
-        pin.framesForwardKinematics(model, data, q)
-        return (project_points(data.oMf[robot.camera_frame_id], rig.world.corners, robot.camera).s - s_d).ravel()
+        return (rig.world.features(q).s - s_d).ravel()
 
     axis = rig.world.oMc0.rotation[:, 2]  # the optical axis, world
     angle = _turn_in_image(rig.features.s, s_d)
     rng = np.random.default_rng(seed)
-    errors, best = [], None
+    errors = []
     for k in range(starts):
         if k < 2:
             z0 = np.concatenate([(1 if k == 0 else -1) * angle * axis, q0[7:]])
@@ -60,10 +58,8 @@ def best_feature_error(scenario_path: str, starts: int = 6, seed: int = 0) -> di
         r = least_squares(residual, z0, bounds=(np.r_[-10.0 * np.ones(3), lo], np.r_[10.0 * np.ones(3), hi]),
                           max_nfev=3000)
         errors.append(float(np.linalg.norm(r.fun)))
-        if best is None or errors[-1] < errors[best]:
-            best = k
     return {"scenario": str(scenario_path), "start_error": float(np.linalg.norm(rig.features.s - s_d)),
-            "best_error": errors[best], "errors": errors, "starts": starts,
+            "best_error": min(errors), "errors": errors, "starts": starts,
             "camera_axis_to_com_m": _axis_to_com(rig.world.oMc0, com0)}
 
 

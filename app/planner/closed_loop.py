@@ -386,10 +386,11 @@ class PlanningController(DelegatingController):
         if plan is not None and plan.time_to_target_s is not None:
             ttt = max(0.0, plan.t0 + plan.time_to_target_s - t)
         last_ms = 1e3 * self.solve_times[-1] if self.solve_times else 0.0
-        return PlannerStatus(state, self.reason or self.source.health(), last_ms,
+        health = self.source.health()
+        return PlannerStatus(state, self.reason or health, last_ms,
                              self.iterations[-1] if self.iterations else 0, ttt, self.tracker.missed,
                              1e3 * self.switch_latencies[-1] if self.switch_latencies else None,
-                             self.source.health() if self.source.gone else "", len(self.solve_times),
+                             health if self.source.gone else "", len(self.solve_times),
                              len(self.switch_latencies))
 
     def preview(self, count: int = 5) -> np.ndarray:

@@ -240,12 +240,11 @@ class Planner:
             guess_u.append(np.clip(us[k] - K[k] @ (guess_x[k] - xs[k]), -lim, lim))
             guess_x.append(self.running[0].step(guess_x[k], guess_u[k]))
         self.solver.th_stop = th_stop
+        guarded = np.isfinite(d_guard)
         converged, spent, undone, cost = False, 0, 0, float("nan")
         try:
-            if not np.isfinite(d_guard):
+            if not guarded:
                 converged = self.solver.solve(guess_x, guess_u, iterations, True, reg)
-                guess_x, guess_u, K = list(self.solver.xs), list(self.solver.us), np.array(self.solver.K)
-                spent, cost, reg = self.solver.iter, float(self.solver.cost), float(self.solver.preg)
             else:
                 cost, d_kept = float(self.problem.calc(guess_x, guess_u)), self._closest(guess_x)
                 while spent < iterations and not converged and d_kept >= d_guard:
@@ -262,9 +261,9 @@ class Planner:
             status = "ok" if converged else "iteration_limit"
         except Exception:
             status = "failed"
-            if not np.isfinite(d_guard):  # where the solver stopped
-                guess_x, guess_u, K = list(self.solver.xs), list(self.solver.us), np.array(self.solver.K)
-                spent, cost, reg = self.solver.iter, float(self.solver.cost), float(self.solver.preg)
+        if not guarded:  # where the solver stopped, thrown or not
+            guess_x, guess_u, K = list(self.solver.xs), list(self.solver.us), np.array(self.solver.K)
+            spent, cost, reg = self.solver.iter, float(self.solver.cost), float(self.solver.preg)
         xs, us = np.array(guess_x), np.array(guess_u)
         d_knots = np.array([self.kin.distances(x[3:3 + m]).min() if np.isfinite(x).all() else -np.inf for x in xs])
         return xs, us, np.asarray(K).reshape(N, m, nx), spent, cost, status, d_knots, reg, undone
@@ -310,15 +309,18 @@ class Planner:
         q_joints = np.ascontiguousarray(q[7:], dtype=float)
         start = time.perf_counter()
         d_guard = self.d_unsafe if guard else -np.inf
-        xs, us, K, it, cost, status, d_knots, reg, undone = self._solve(x0, *guess, iterations, q_joints, reg, d_guard)
-        if guard and it == 0 < iterations and warm_ok:
+
+        def solve(guess, bound):
+            return self._solve(x0, *guess, iterations, q_joints, reg, bound)
+
+        out = solve(guess, d_guard)
+        if guard and out[3] == 0 < iterations and warm_ok:
             # The previous plan, rolled out from here, cuts through the capsules (a plan that has not been tracked
             # for a while: its feedback from a state far from its path): from the braking guess instead.
-            xs, us, K, it, cost, status, d_knots, reg, undone = self._solve(x0, *self._braking(x0), iterations,
-                                                                            q_joints, reg, d_guard)
-        if guard and it == 0 < iterations:  # no guess keeps the bound: unguarded, to come out
-            xs, us, K, it, cost, status, d_knots, reg, undone = self._solve(x0, *self._braking(x0), iterations,
-                                                                            q_joints, reg, -np.inf)
+            out = solve(self._braking(x0), d_guard)
+        if guard and out[3] == 0 < iterations:  # no guess keeps the bound: unguarded, to come out
+            out = solve(self._braking(x0), -np.inf)
+        xs, us, K, it, cost, status, d_knots, reg, undone = out
         elapsed = time.perf_counter() - start
         if not (np.isfinite(xs).all() and np.isfinite(us).all()):
             status = "failed"
