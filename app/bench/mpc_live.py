@@ -6,7 +6,8 @@ attitudes drawn once (seed 20, each axis within +-100 deg). Measured: the time f
 loop to the first step that tracks a plan for it (`switch_ms`, the issue's p95 <= 100 ms), the replans per second,
 the solve times and iterations seen live, and the loop's period and overruns over the whole run (p99 <= 1.5 dt,
 overruns < 0.1 %). The session is recorded, as an operator's would be: the file's size a minute, plans and all
-(the issue's bound: under 15 MB a minute).
+(the issue's bound: under 15 MB a minute). Last, once the robot has settled, a half turn about its pitch axis: its
+time to within 1 deg live (`turn_180_s`, simulated time), against the headless run's.
 """
 
 from __future__ import annotations
@@ -105,8 +106,23 @@ def _measure(loop, browser: bool, changes: int, window: int, log) -> dict:
     out["bounds_met"] = {"switch_ms_p95 <= 100": out["switch_ms_p95"] <= BOUNDS["switch_ms_p95"],
                          "replan_rate_hz >= 20": out["replan_rate_hz"] >= BOUNDS["replan_rate_hz"],
                          "loop p99 <= 1.5 dt and overruns < 0.1 %": out["loop"]["meets_target"]}
+    out["turn_180_s"] = _half_turn(loop)
     log(f"bench mpc live: {changes} target changes, {'one browser' if browser else 'no browser'}: first plan "
         f"after {out['switch_ms_median']:.0f} ms median, {out['switch_ms_p95']:.0f} ms p95; "
         f"{out['replan_rate_hz']:.1f} replans/s, solve {out['solve_ms_median']:.1f} ms median; loop p99 "
-        f"{out['loop']['p99_over_dt']:.2f} dt, {out['loop']['overruns']} overruns")
+        f"{out['loop']['p99_over_dt']:.2f} dt, {out['loop']['overruns']} overruns; a half turn live in "
+        f"{out['turn_180_s']:.2f} s")
     return out
+
+
+def _half_turn(loop, timeout_s: float = 60.0) -> float:
+    """From rest at the last target, the time (simulated) from a target 180 deg about the body's pitch axis to
+    within 1 deg of it."""
+    import pinocchio as pin
+
+    settled = loop.wait_for(lambda s: s.orientation_error < np.radians(1.0), timeout=timeout_s)
+    R = pin.rpy.rpyToMatrix(*settled.goal_rpy) @ pin.exp3(np.array([0.0, np.pi, 0.0]))
+    loop.request(cmd.SetOrientationTarget(tuple(pin.rpy.matrixToRpy(R))))
+    t0 = loop.latest().t  # the reply comes once the loop has taken the target
+    done = loop.wait_for(lambda s: s.t > t0 and s.orientation_error < np.radians(1.0), timeout=timeout_s)
+    return float(done.t - t0)

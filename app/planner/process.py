@@ -13,9 +13,12 @@ Live, a solve runs in chunks of at most `mpc.live_chunk_iterations` iterations, 
 FDDP's regularization where it ended), and the process looks for a newer request between two: a new goal waits for
 at most one chunk of the solve under way. A new goal's plan is sent after its first iteration that moves it (about
 8 ms), then after every chunk, and FDDP starts it from the regularization `mpc.live_init_reg`, not its own 1e-9,
-which spends the first 8 iterations raising it. Every live solve is guarded (`Planner.plan`): an iterate that would
-bring a pair under the plan bound is undone, so that what is sent is as safe as what it started from (unguarded, the
-first iterates toward a new goal cut through the capsules a third of the time, and were not tracked).
+which spends the first 8 iterations raising it. A new goal's solve is guarded (`Planner.plan`) until its first plan
+that moves is sent: an iterate that would bring a pair under the plan bound is undone, so that the first plan is as
+safe as what it started from (unguarded, the first iterates toward a new goal cut through the capsules a third of
+the time, and were not tracked). The rest is solved unguarded: guarded, every solve's undone iterates raised the
+regularization, the plans crept, and a live half turn took 6.1 s instead of 3.4 s (docs/benchmarks.md); a plan
+that cuts through is not tracked, and the one in force is kept.
 
 Failures follow the app's rules: a planner that dies (or cannot start) is reported by `health`, by name and exit
 status, and the loop goes on with the strokes; it is never restarted behind the operator's back.
@@ -103,7 +106,7 @@ def _serve(robot_name: str, settings: PlannerSettings, d_s: float, requests, sta
         while True:  # a new goal: a first plan after one iteration, then on from it on the same state, each sent
             plan = planner.plan(req.q, req.v, req.goal, req.t, warm=warm, anchor=req.anchor,
                                 iterations=min(chunk if moved or not first else 1, budget - done), reg=reg,
-                                guard=True)
+                                guard=first and not moved)
             reg = plan.extras["reg"]
             done += plan.iterations
             moved = moved or plan.iterations > plan.extras["undone"]
