@@ -110,19 +110,22 @@ def _measure(loop, browser: bool, changes: int, window: int, log) -> dict:
     log(f"bench mpc live: {changes} target changes, {'one browser' if browser else 'no browser'}: first plan "
         f"after {out['switch_ms_median']:.0f} ms median, {out['switch_ms_p95']:.0f} ms p95; "
         f"{out['replan_rate_hz']:.1f} replans/s, solve {out['solve_ms_median']:.1f} ms median; loop p99 "
-        f"{out['loop']['p99_over_dt']:.2f} dt, {out['loop']['overruns']} overruns; a half turn live in "
-        f"{out['turn_180_s']:.2f} s")
+        f"{out['loop']['p99_over_dt']:.2f} dt, {out['loop']['overruns']} overruns; a half turn live: "
+        + ("not within 1 deg in 60 s" if out["turn_180_s"] is None else f"{out['turn_180_s']:.2f} s"))
     return out
 
 
-def _half_turn(loop, timeout_s: float = 60.0) -> float:
+def _half_turn(loop, timeout_s: float = 60.0) -> float | None:
     """From rest at the last target, the time (simulated) from a target 180 deg about the body's pitch axis to
-    within 1 deg of it."""
+    within 1 deg of it; None when it is not reached within `timeout_s` (wall clock)."""
     import pinocchio as pin
 
-    settled = loop.wait_for(lambda s: s.orientation_error < np.radians(1.0), timeout=timeout_s)
-    R = pin.rpy.rpyToMatrix(*settled.goal_rpy) @ pin.exp3(np.array([0.0, np.pi, 0.0]))
-    loop.request(cmd.SetOrientationTarget(tuple(pin.rpy.matrixToRpy(R))))
-    t0 = loop.latest().t  # the reply comes once the loop has taken the target
-    done = loop.wait_for(lambda s: s.t > t0 and s.orientation_error < np.radians(1.0), timeout=timeout_s)
+    try:
+        settled = loop.wait_for(lambda s: s.orientation_error < np.radians(1.0), timeout=timeout_s)
+        R = pin.rpy.rpyToMatrix(*settled.goal_rpy) @ pin.exp3(np.array([0.0, np.pi, 0.0]))
+        loop.request(cmd.SetOrientationTarget(tuple(pin.rpy.matrixToRpy(R))))
+        t0 = loop.latest().t  # the reply comes once the loop has taken the target
+        done = loop.wait_for(lambda s: s.t > t0 and s.orientation_error < np.radians(1.0), timeout=timeout_s)
+    except TimeoutError:
+        return None
     return float(done.t - t0)
