@@ -204,6 +204,7 @@ def test_bench_mpc_reports_the_solves_per_replan(capsys):
     assert live["changes"] == len(live["switch_ms"]) == 5 and not live["browser"]
     assert 0.0 < live["switch_ms_median"] <= live["switch_ms_p95"] <= live["switch_ms_max"]
     assert live["replans"] > 5 and live["loop"]["dt_ms"] == 1.0 and live["loop"]["steps"] > 3_000
+    assert live["turn_180_s"] > 1.0  # then a half turn, live, to within 1 deg (simulated seconds)
     assert cli_main(["bench", "--mpc", "--loop"]) == 2
     assert "--mpc: one benchmark at a time: --loop is given too" in capsys.readouterr().err
     for args, named in ((["--robot", "talos"], "--robot"), (["--rounds", "2"], "--rounds"),
