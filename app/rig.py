@@ -42,7 +42,7 @@ from app.planner.factory import with_planner
 from app.record.records import StepRecord, pack_step
 from app.sim.factory import make_feature_source, make_simulation
 from app.sim.kinematic import sim_core
-from app.sim.world import BoardWorld, desired_features_from_rotation
+from app.sim.world import BoardWorld, desired_features_from_body_turn, desired_features_from_rotation
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,10 @@ def resolve_target(scenario: Scenario, world: BoardWorld, target: Target, key: s
     camera = world.robot.camera
     if is_orientation(scenario.mode):
         return world.R0 @ pin.rpy.rpyToMatrix(*target.base_rpy)
-    if target.desired_camera_rpy is not None:
+    if target.desired_body_turn is not None:
+        s_d = desired_features_from_body_turn(world.oMc0, world.com0, world.corners, target.desired_body_turn, camera)
+        key = f"{key}.desired_body_turn_deg"
+    elif target.desired_camera_rpy is not None:
         s_d = desired_features_from_rotation(world.oMc0, world.corners, target.desired_camera_rpy, camera)
         key = f"{key}.desired_camera_rpy_deg"
     else:
@@ -199,6 +202,8 @@ class Rig:
         if self.servoing:
             self.s_cmd = self.features.s.copy()
             self._shaping = True
+            if self._plans_ahead:
+                self.set_goal(self.s_goal)
         else:
             self.set_goal(self.R_goal, shaped=True)
 
@@ -213,16 +218,21 @@ class Rig:
             self.R_goal = goal
             self._waypoints = [np.asarray(R, dtype=float) for R in waypoints]
             self._shaping = shaped and self.mode == "base_orientation" and not self._waypoints and \
-                not getattr(self.controller, "plans_ahead", False)
+                not self._plans_ahead
             if not self._shaping:
                 self.R_cmd = goal.copy()
                 self._hand_orientation()
         else:
             self.s_goal = goal
-            self._shaping = shaped
-            if not shaped:
+            self._shaping = shaped and not self._plans_ahead
+            if not self._shaping:
                 self.s_cmd = goal.copy()
                 self.controller.set_feature_target(self.s_cmd)
+
+    @property
+    def _plans_ahead(self) -> bool:
+        """The controller shapes the motion toward a goal itself (a planner): goals are handed over as they are."""
+        return getattr(self.controller, "plans_ahead", False)
 
     def _hand_orientation(self) -> None:
         if self._waypoints and hasattr(self.controller, "plan"):

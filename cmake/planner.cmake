@@ -8,5 +8,6 @@ if(NOT EXISTS "${ORBIT_CMEEL}/lib/cmake/crocoddyl/crocoddylConfig.cmake")
 endif()
 find_package(crocoddyl CONFIG REQUIRED)
 
-orbit_add_module(_planner_core app/planner app/planner/_planner_core.cpp app/planner/reduced.cpp)
+orbit_add_module(_planner_core app/planner app/planner/_planner_core.cpp app/planner/reduced.cpp
+                  app/planner/image_goal.cpp)
 target_link_libraries(_planner_core PRIVATE crocoddyl::crocoddyl)

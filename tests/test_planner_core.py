@@ -40,11 +40,12 @@ def _states(robot, planner, rng, count):
         yield q_joints, x, 6.0 * rng.standard_normal(m)
 
 
-def test_compiled_knots_equal_the_python_model(robot, planners):
+@pytest.mark.parametrize("posture", [False, True], ids=["attitude", "attitude_and_posture"])
+def test_compiled_knots_equal_the_python_model(robot, planners, posture):
     py, cc = planners
     goal = pin.exp3(np.array([0.4, 1.2, -0.5]))
-    py._set_goal(np.eye(3), goal)
-    cc._set_goal(np.eye(3), goal)
+    py._set_goal(np.eye(3), goal, posture=posture)
+    cc._set_goal(np.eye(3), goal, posture=posture)
     rng = np.random.default_rng(11)
     active = np.zeros(4, dtype=bool)  # limits, speed, pairs, accelerations seen active
     for q_joints, x, u in _states(robot, py, rng, 25):
@@ -134,10 +135,11 @@ def _fd(f, x, eps=1e-6):
     return np.array([(f(x + eps * e) - f(x - eps * e)) / (2 * eps) for e in np.eye(len(x))]).T
 
 
-def test_compiled_derivatives_match_finite_differences(robot, planners):
+@pytest.mark.parametrize("posture", [False, True], ids=["attitude", "attitude_and_posture"])
+def test_compiled_derivatives_match_finite_differences(robot, planners, posture):
     _, cc = planners
     core = cc.core
-    cc._set_goal(np.eye(3), pin.exp3(np.array([-0.3, 0.9, 1.1])))
+    cc._set_goal(np.eye(3), pin.exp3(np.array([-0.3, 0.9, 1.1])), posture=posture)
     rng = np.random.default_rng(5)
     for q_joints, x, u in _states(robot, cc, rng, 4):
         core.set_held(q_joints)
@@ -150,3 +152,6 @@ def test_compiled_derivatives_match_finite_differences(robot, planners):
         lu = _fd(lambda y, x=x: np.array([core.knot(x, y, False)["cost"]]), u, eps=1e-3)[0]
         scale = 1e-12 * max(1.0, got["cost"])
         assert np.abs(lx - got["Lx"]).max() < scale / 1e-5 and np.abs(lu - got["Lu"]).max() < scale / 1e-3
+        end = core.knot(x, None, True)  # the terminal knot: its own weights (the goal's posture among them)
+        lt = _fd(lambda y: np.array([core.knot(y, None, True)["cost"]]), x, eps=1e-5)[0]
+        assert np.abs(lt - end["Lx"]).max() < 1e-12 * max(1.0, end["cost"]) / 1e-5

@@ -174,9 +174,7 @@ def test_planner_key_is_checked_naming_it():
         with pytest.raises(ConfigError) as e:
             load_scenario(BASE, [part.strip() for part in text.split(", ")])
         assert e.value.key == key
-    with pytest.raises(ConfigError) as e:
-        load_scenario("scenarios/g1_vs_pan25_tilt10.toml", ['planner="mpc"'])
-    assert e.value.key == "planner"
+    assert load_scenario("scenarios/g1_vs_pan25_tilt10.toml", ['planner="mpc"']).planner == "mpc"  # image targets
     assert load_scenario(BASE).planner == "strokes"
 
 

@@ -25,6 +25,7 @@ TASK_BOUNDS = {
     "g1_reorient_roll_180": ("final_orientation_error_deg", 1.0),
     "g1_reorient_yaw_360": ("final_orientation_error_deg", 1.0),
     "g1_reorient_combined": ("final_orientation_error_deg", 1.0),
+    "g1_vs_body_turn_180": ("final_feature_error", 1e-3),  # planned (planner = "mpc"); the image task alone: 0.64
 }
 
 

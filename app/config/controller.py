@@ -68,6 +68,9 @@ class PlannerSettings:
     w_velocity: float = 1e-2  # joint velocities
     w_velocity_terminal: float = 10.0  # at rest at the horizon's end
     w_posture: float = 1e-2  # planned joints towards q_d
+    w_posture_goal: float = 2.0  # for a goal that asks for the posture too (an image target's attitude, which
+    # puts the camera where the image asks only with the joints at q_d): back to q_d early, as the attitude
+    w_posture_terminal: float = 200.0  # and at q_d at the horizon's end
     w_limits: float = 1e4  # joint position beyond its range (with the robot's margin)
     w_speed: float = 1e4  # joint speed beyond `speed_fraction` v_max
     w_collision: float = 1e5  # a capsule pair closer than d_s + clearance
@@ -85,6 +88,13 @@ class PlannerSettings:
     # first 8 iterations raising it: measured in docs/benchmarks.md)
     stall_s: float = 2.0  # s without stall_angle of progress: planned afresh once, then the strokes (0: never)
     stall_angle: float = 0.02  # rad
+    image_turn_angle: float = 0.5  # rad: visual servoing, an image target whose attitude (image_goal.py) is
+    # farther than this is planned as a turn, then the image task finishes; a nearer one is the image task's alone
+    image_residual: float = 0.01  # the feature error (normalized) a turn to the image target's attitude may leave
+    # for it to be planned: a target no turn of the whole body reaches (90 deg about an optical axis that misses the
+    # CoM leaves 0.077 on G1) is the image task's alone
+    image_posture_tolerance: float = 0.1  # rad: the image task finishes a turn once the planned joints are this
+    # close to q_d (and the attitude within finish_angle)
     model: str = "compiled"  # PLANNER_MODELS
 
     def __post_init__(self) -> None:

@@ -50,6 +50,8 @@ class Target:
     base_rpy: np.ndarray | None = None  # rad
     desired_camera_rpy: np.ndarray | None = None  # rad
     desired_image_points: np.ndarray | None = None  # N x 2, normalized
+    desired_body_turn: float | None = None  # rad: the image after the whole robot turns this much about the line
+    # from its centre of mass to the board's centre (a target only a turn of the body reaches)
 
 
 @dataclass(frozen=True)
@@ -276,26 +278,29 @@ def _parse_planner(t: Table, mode: str, controller: str) -> tuple[str, PlannerSe
     planner = t.str("planner", default, choices=PLANNERS)
     if planner == "mpc" and controller == "placo":
         raise t.error("planner", 'the PlaCo baseline has no MPC planner: planner = "strokes" or "none"')
-    if planner == "mpc" and not is_orientation(mode):
-        raise t.error("planner", 'the MPC planner plans orientation targets (mode = "base_orientation" or '
-                                 '"reorient"); in visual servoing planner = "strokes" (today\'s)')
     mpc = PlannerSettings.from_dict(t.table("mpc", {}).data, t.source)
     return planner, mpc
+
+
+VS_TARGET_KEYS = ("desired_camera_rpy_deg", "desired_image_points", "desired_body_turn_deg")
 
 
 def _parse_target(t: Table, mode: str, allow_at: bool = False) -> Target:
     if allow_at:
         t.raw("at_s")
     if is_orientation(mode):
-        for vs_key in ("desired_camera_rpy_deg", "desired_image_points"):
+        for vs_key in VS_TARGET_KEYS:
             if t.has(vs_key):
                 raise t.error(vs_key, f'a visual-servoing target: mode = "{mode}" takes base_rpy_deg')
         target = Target(base_rpy=np.radians(_angles_deg(t, "base_rpy_deg")))
     else:
-        has_rpy, has_points = t.has("desired_camera_rpy_deg"), t.has("desired_image_points")
-        if has_rpy == has_points:
-            raise t.error("desired_camera_rpy_deg", "give exactly one of desired_camera_rpy_deg, desired_image_points")
-        if has_rpy:
+        given = [key for key in VS_TARGET_KEYS if t.has(key)]
+        if len(given) != 1:
+            raise t.error(given[-1] if given else VS_TARGET_KEYS[0], f"give exactly one of {', '.join(VS_TARGET_KEYS)}")
+        if given[0] == "desired_body_turn_deg":
+            turn = t.float("desired_body_turn_deg", minimum=-180.0, maximum=180.0)
+            target = Target(desired_body_turn=float(np.radians(turn)))
+        elif given[0] == "desired_camera_rpy_deg":
             target = Target(desired_camera_rpy=np.radians(_angles_deg(t, "desired_camera_rpy_deg")))
         else:
             raw = t.raw("desired_image_points")

@@ -17,6 +17,7 @@
 #include <nanobind/stl/string.h>
 
 #include "app/model/binding.hpp"
+#include "app/planner/image_goal.hpp"
 #include "app/model/robot_model.hpp"
 
 namespace nb = nanobind;
@@ -91,7 +92,12 @@ struct PlannerCore {
   Eigen::Index nx() const { return static_cast<Eigen::Index>(3 + 2 * shared->kin->m()); }
   std::size_t m() const { return shared->kin->m(); }
 
-  void set_goal(Array1 phi_goal) { shared->phi_goal = vec(phi_goal, 3, "phi_goal"); }
+  void set_goal(Array1 phi_goal, double posture_goal, double posture_terminal) {
+    if (!(posture_goal >= 0.0) || !(posture_terminal >= 0.0)) throw nb::value_error("posture weights: >= 0");
+    shared->phi_goal = vec(phi_goal, 3, "phi_goal");
+    shared->posture_goal = posture_goal;
+    shared->posture_terminal = posture_terminal;
+  }
 
   void set_held(Array1 q_joints) { shared->kin->set_held(vec(q_joints)); }
 
@@ -242,6 +248,26 @@ struct PlannerCore {
   std::unique_ptr<crocoddyl::SolverBoxFDDP> solver;
 };
 
+Eigen::MatrixXd matrix_of(const Array2& a, std::size_t cols, const char* name) {
+  if (a.shape(1) != cols) throw nb::value_error((std::string(name) + ": wrong number of columns").c_str());
+  return Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+      a.data(), static_cast<Eigen::Index>(a.shape(0)), static_cast<Eigen::Index>(cols));
+}
+
+nb::tuple image_goal_binding(Array2 R_now, Array1 com, Array1 r, Array2 bRc, Array2 points, Array2 s_d) {
+  const Eigen::MatrixXd P = matrix_of(points, 3, "points"), S = matrix_of(s_d, 2, "s_d");
+  if (P.rows() != S.rows() || P.rows() == 0) throw nb::value_error("points and s_d: one row per feature");
+  if (R_now.shape(0) != 3 || bRc.shape(0) != 3) throw nb::value_error("R_now, bRc: 3 x 3");
+  ImageGoalResult out;
+  {
+    const Eigen::Matrix3d Rn = matrix_of(R_now, 3, "R_now"), B = matrix_of(bRc, 3, "bRc");
+    const Eigen::Vector3d c = vec(com, 3, "com"), rr = vec(r, 3, "r");
+    nb::gil_scoped_release release;
+    out = image_goal(Rn, c, rr, B, P, S);
+  }
+  return nb::make_tuple(out_matrix(out.R), out.residual, out.turn);
+}
+
 }  // namespace
 
 NB_MODULE(_planner_core, m) {
@@ -253,7 +279,10 @@ NB_MODULE(_planner_core, m) {
                     double>(),
            nb::arg("robot"), nb::arg("capsules"), nb::arg("planned"), nb::arg("bounds"), nb::arg("weights"),
            nb::arg("knots"), nb::arg("knot_dt"))
-      .def("set_goal", &PlannerCore::set_goal, nb::arg("phi_goal"), "The goal in the chart: R_goal = R_ref exp3(phi_goal).")
+      .def("set_goal", &PlannerCore::set_goal, nb::arg("phi_goal"), nb::arg("posture_goal") = 0.0,
+           nb::arg("posture_terminal") = 0.0,
+           "The goal in the chart: R_goal = R_ref exp3(phi_goal); the posture weights added for it (running, "
+           "terminal).")
       .def("set_held", &PlannerCore::set_held, nb::arg("q_joints"), "The joints that are not planned (all n joints).")
       .def("solve", &PlannerCore::solve, nb::arg("x0"), nb::arg("us"), nb::arg("xs"), nb::arg("K"),
            nb::arg("iterations"), nb::arg("th_stop"), nb::arg("init_reg") = 1e-9,
@@ -261,4 +290,7 @@ NB_MODULE(_planner_core, m) {
       .def("knot", &PlannerCore::knot, nb::arg("x"), nb::arg("u").none(), nb::arg("terminal"))
       .def("distances", &PlannerCore::distances, nb::arg("theta"))
       .def("omega", &PlannerCore::omega, nb::arg("theta"), nb::arg("w"));
+  m.def("image_goal", &image_goal_binding, nb::arg("R_now"), nb::arg("com"), nb::arg("r"), nb::arg("bRc"),
+        nb::arg("points"), nb::arg("s_d"),
+        "The attitude an image target asks for (image_goal.py): (R, residual, turn).");
 }

@@ -27,7 +27,8 @@ import pinocchio as pin
 
 from app.control.protocol import DelegatingController
 from app.control.reorient import ReorientingController
-from app.planner.planner import Plan, Planner
+from app.planner.image_goal import ImageGoal, ImageGoalSolver
+from app.planner.planner import Plan, Planner, planned_joints
 from app.planner.tracker import PlanTracker
 
 PREVIEW_KEPT_S = 0.1  # a recording keeps the plan's preview at most this often (a replay draws it)
@@ -65,6 +66,7 @@ class PlanRequest:
     goal: np.ndarray  # 3 x 3, world
     warm: Plan | None
     anchor: np.ndarray  # halfway along the way to `goal` (where a new goal's chart is centred)
+    posture: bool = False  # the goal holds at q_d only (an image target's attitude): the plan ends there
 
 
 @dataclass(frozen=True)
@@ -128,7 +130,8 @@ class InProcessPlans(PlanSource):
         self._plan = None
 
     def request(self, req: PlanRequest, urgent: bool = False) -> None:
-        self._plan = self.planner.plan(req.q, req.v, req.goal, req.t, warm=req.warm, anchor=req.anchor)
+        self._plan = self.planner.plan(req.q, req.v, req.goal, req.t, warm=req.warm, anchor=req.anchor,
+                                       posture=req.posture)
 
     def take(self) -> Plan | None:
         """The newest plan not taken yet (None: none came back since the last take: a late solve)."""
@@ -164,6 +167,11 @@ class PlanningController(DelegatingController):
         self.tracker = PlanTracker(settings, dt or strokes.settings.dt)
         self._goal = np.array(self.orientation.R_des, dtype=float)
         self._waypoints: list[np.ndarray] = []
+        self.image_goals = ImageGoalSolver(self.robot, planned_joints(self.robot), settings.model == "compiled")
+        self.image_goal: ImageGoal | None = None  # the last image target's attitude (visual servoing)
+        self._points: np.ndarray | None = None  # the image target's points (world), as last measured
+        self._image_target: np.ndarray | None = None
+        self._image_pending = False  # a new image target, its attitude not solved yet
         self._kept_state: tuple | None = None  # (busy, health) of the last answer a recording kept
         self._previewed = -np.inf  # when a kept answer last carried the preview
         self._reset_run()
@@ -214,6 +222,39 @@ class PlanningController(DelegatingController):
         self._goal = self.orientation.R_des.copy()
         self._waypoints = []
         self.finished = True  # nothing to plan until a goal is set
+        self._image_target = None  # the core's was seeded where the camera looks: nothing to turn for
+        self._image_pending = False
+
+    def set_feature_target(self, s_d, s_dot_d=None) -> None:
+        """As the core's; a new image target is turned into the attitude it asks for (`image_goal.py`) at the next
+        step that has the points: planned as a turn when that is farther than `image_turn_angle`."""
+        super().set_feature_target(s_d, s_dot_d)
+        s_d = np.array(s_d, dtype=float)
+        if self._image_target is None or np.abs(self._image_target - s_d).max() > 1e-12:
+            self._image_target = s_d
+            self._image_pending = True
+
+    def _aim_image(self, q, features) -> None:
+        """The pending image target's attitude, from the points the camera measures now (or measured last, the
+        board being fixed in the world): a turn to plan, or the image task's alone (a small turn, or a target that
+        no turn of the whole body reaches: the image task's joints do better there than a turn to its nearest)."""
+        if features is not None and features.all_visible:
+            self._points = self.image_goals.points(q, features)
+        if self._points is None:
+            return  # no full view yet: the image task holds until the camera sees every point
+        self._image_pending = False
+        aim = self.image_goals.solve(q, self._points, self._image_target)
+        self.image_goal = aim
+        if aim.turn > self.mpc.image_turn_angle and aim.residual <= self.mpc.image_residual:
+            self.set_orientation_target(aim.R)
+        else:
+            self._to_image_task()
+
+    def _to_image_task(self) -> None:
+        """The image task takes the target from this step (a turn in progress is dropped)."""
+        self.finished = True
+        self._leave_plan()
+        self.tracker.reset()
 
     def set_orientation_target(self, R_des, waypoints=None) -> None:
         """As the stroke planner's: the same target again keeps the waypoints not yet passed; a new one re-plans."""
@@ -238,7 +279,9 @@ class PlanningController(DelegatingController):
     def step(self, q, features=None, hold=False):
         strokes = self.strokes
         self.answer = None
-        if hold or strokes.mode == "visual_servoing" or self.finished:
+        if self._image_pending and not hold and strokes.mode == "visual_servoing":
+            self._aim_image(q, features)
+        if hold or self.finished:
             if hold and not self.finished:
                 self._leave_plan()
                 self.tracker.reset()
@@ -261,7 +304,7 @@ class PlanningController(DelegatingController):
             self._waypoints = self._waypoints[i:]  # those passed are dropped, as the strokes drop them
         target = self._waypoints[0] if self._waypoints else self._goal
         to_target = _angle(R, target)
-        if not self._waypoints and to_target <= self.mpc.finish_angle:
+        if not self._waypoints and to_target <= self.mpc.finish_angle and self._in_posture(q):
             self.finished = True
             self._count("finishing")
             strokes.set_orientation_target(self._goal, [])  # the strokes' own waypoints may lag behind
@@ -270,7 +313,8 @@ class PlanningController(DelegatingController):
         self._watch_progress(to_target, t)
         if not self._stalled:
             self._exchange(target, lambda: PlanRequest(t, q.copy(), self.v_prev.copy(), target, self.tracker.plan,
-                                                       plan_goal(R, [*self._waypoints, self._goal])[1]))
+                                                       plan_goal(R, [*self._waypoints, self._goal])[1],
+                                                       strokes.mode == "visual_servoing"))
         if not self._stalled and self.tracker.apply(strokes.core, t):
             if self._fallback:
                 self._leave_fallback()
@@ -287,6 +331,14 @@ class PlanningController(DelegatingController):
             self._leave_plan()
         self._count("fallback")
         return strokes.step(q, features, hold)
+
+    def _in_posture(self, q) -> bool:
+        """The finish may start: always for an attitude; for an image target's, with the planned joints back within
+        `image_posture_tolerance` of `q_d` (only there does the attitude put the camera where the image asks)."""
+        if self.strokes.mode != "visual_servoing":
+            return True
+        P = self.image_goals.planned
+        return float(np.abs(q[7 + P] - self.robot.q_d[7 + P]).max()) <= self.mpc.image_posture_tolerance
 
     def _exchange(self, target: np.ndarray, request) -> None:
         """Requests and plans, once a step: a request every replanning period (at once for a new goal, `urgent`:

@@ -12,8 +12,9 @@ with the midpoint rule (as the kinematic simulation):
 Residuals (cost = h sum 1/2 weight r^2 on a running knot, without `h` at the terminal one): the attitude error
 in the chart, `phi - phi_goal` (smooth along the whole turn, a 180 deg one too: the chart's centre `R_ref` is
 halfway along the way the turn goes, and its direction), the accelerations, the velocities, the posture (to
-`q_d`), and penalties that are zero inside the limits: joint ranges, `speed_fraction v_max`, and every listed
-capsule pair closer than `d_s + clearance`.
+`q_d`; raised by `posture_goal` on the running knots and `posture_terminal` on the last for a goal that holds
+at `q_d` only, as an image target's attitude), and penalties that are zero inside the limits: joint ranges,
+`speed_fraction v_max`, and every listed capsule pair closer than `d_s + clearance`.
 Hessians are Gauss-Newton (J^T W J).
 """
 
@@ -46,10 +47,13 @@ class ReorientAction(crocoddyl.ActionModelAbstract):
         self.terminal = terminal
         self.scale = 1.0 if terminal else h
         self.phi_goal = np.zeros(3)  # the goal in the chart: R_goal = R_ref exp3(phi_goal)
+        self.posture_goal = self.posture_terminal = 0.0
         self.u_lb, self.u_ub = -bounds.a_limit, bounds.a_limit
 
-    def set_goal(self, R_ref: np.ndarray, R_goal: np.ndarray) -> None:
+    def set_goal(self, R_ref: np.ndarray, R_goal: np.ndarray, posture_goal: float = 0.0,
+                 posture_terminal: float = 0.0) -> None:
         self.phi_goal = pin.log3(R_ref.T @ R_goal)
+        self.posture_goal, self.posture_terminal = posture_goal, posture_terminal
 
     # --- the pieces -----------------------------------------------------------------------------------------
     def split(self, x):
@@ -74,7 +78,8 @@ class ReorientAction(crocoddyl.ActionModelAbstract):
                                                                                             b.v_limit),
                             below(d, b.d_min)])
         m, P = self.m, len(d)
-        weights = np.concatenate([np.full(3, w_att), np.full(m, w_acc), np.full(m, w_vel), np.full(m, s.w_posture),
+        w_pos = s.w_posture + (self.posture_terminal if self.terminal else self.posture_goal)
+        weights = np.concatenate([np.full(3, w_att), np.full(m, w_acc), np.full(m, w_vel), np.full(m, w_pos),
                                   np.full(m, s.w_limits), np.full(m, s.w_speed), np.full(P, s.w_collision)])
         return r, weights
 

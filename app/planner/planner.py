@@ -192,26 +192,31 @@ class Planner:
             self.problem = crocoddyl.ShootingProblem(np.zeros(self.nx), self.running, self.terminal)
             self.solver = crocoddyl.SolverBoxFDDP(self.problem)
         self._goal: np.ndarray | None = None
+        self._posture = False
         self.R_ref = np.eye(3)
 
     def reset(self) -> None:
         self._goal = None
 
-    def _set_goal(self, R: np.ndarray, R_goal: np.ndarray, anchor: np.ndarray | None = None) -> bool:
+    def _set_goal(self, R: np.ndarray, R_goal: np.ndarray, anchor: np.ndarray | None = None,
+                  posture: bool = False) -> bool:
         """True when the goal is new: then the chart is centred on `anchor` (halfway along the way the turn is to
-        go; default halfway along the shortest way from `R`), and kept while the goal stays."""
-        if self._goal is not None and np.abs(self._goal - R_goal).max() < 1e-12:
+        go; default halfway along the shortest way from `R`), and kept while the goal stays. `posture`: the goal
+        holds at `q_d` only (the posture weights raised by `w_posture_goal` and `w_posture_terminal`)."""
+        if self._goal is not None and np.abs(self._goal - R_goal).max() < 1e-12 and posture == self._posture:
             phi = pin.log3(self.R_ref.T @ R)
             if np.linalg.norm(phi) < np.radians(135.0):
                 return False
             anchor = None  # far from the centre (a disturbance): re-centred on the shortest way
         self._goal = R_goal.copy()
+        self._posture = posture
+        weights = (self.settings.w_posture_goal, self.settings.w_posture_terminal) if posture else (0.0, 0.0)
         self.R_ref = R @ pin.exp3(0.5 * pin.log3(R.T @ R_goal)) if anchor is None else np.array(anchor, dtype=float)
         if self.core is not None:
-            self.core.set_goal(pin.log3(self.R_ref.T @ R_goal))
+            self.core.set_goal(pin.log3(self.R_ref.T @ R_goal), *weights)
         else:
             for mdl in [*self.running, self.terminal]:
-                mdl.set_goal(self.R_ref, R_goal)
+                mdl.set_goal(self.R_ref, R_goal, *weights)
         return True
 
     def _solve(self, x0: np.ndarray, us: np.ndarray, xs: np.ndarray, K: np.ndarray, iterations: int,
@@ -274,7 +279,7 @@ class Planner:
 
     def plan(self, q: np.ndarray, v: np.ndarray, goal_R: np.ndarray, t: float = 0.0, warm: Plan | None = None,
              anchor: np.ndarray | None = None, iterations: int | None = None, reg: float = REG_INIT,
-             guard: bool = False) -> Plan:
+             guard: bool = False, posture: bool = False) -> Plan:
         """Solve from `q` and the joint velocities in `v` (nv) at time `t`, toward the base attitude `goal_R`
         (`anchor`: for a new goal, the attitude halfway along the way to turn, default the shortest way's).
         `iterations`: at most this many, in place of the settings' (cold, new goal or warm); `reg`: FDDP's
@@ -284,7 +289,7 @@ class Planner:
         the braking guess, else (the robot itself that close) unguarded. Live, each plan sent is then safe."""
         s, P, m = self.settings, self.planned, len(self.planned)
         R = pin.Quaternion(q[3:7]).normalized().matrix()
-        new_goal = self._set_goal(R, np.asarray(goal_R, dtype=float), anchor)
+        new_goal = self._set_goal(R, np.asarray(goal_R, dtype=float), anchor, posture)
         theta, w = q[7 + P], v[6 + P]
         warm_ok = warm is not None and warm.m == m
         if warm_ok:

@@ -106,7 +106,7 @@ def _serve(robot_name: str, settings: PlannerSettings, d_s: float, requests, sta
         while True:  # a new goal: a first plan after one iteration, then on from it on the same state, each sent
             plan = planner.plan(req.q, req.v, req.goal, req.t, warm=warm, anchor=req.anchor,
                                 iterations=min(chunk if moved or not first else 1, budget - done), reg=reg,
-                                guard=first and not moved)
+                                guard=first and not moved, posture=req.posture)
             reg = plan.extras["reg"]
             done += plan.iterations
             moved = moved or plan.iterations > plan.extras["undone"]
@@ -218,7 +218,8 @@ class PlannerProcess(PlanSource):
         if urgent:
             self._oldest = self._seq
         warm = req.warm.extras.get("id") if req.warm is not None else None
-        self._requests.put(("request", self._seq, PlanRequest(req.t, req.q, req.v, req.goal, None, req.anchor),
+        self._requests.put(("request", self._seq, PlanRequest(req.t, req.q, req.v, req.goal, None, req.anchor,
+                                                                       req.posture),
                             warm))
         self._outstanding = self._seq
 

@@ -238,8 +238,9 @@ double ReorientAction::cost(const Eigen::Ref<const Vector>& x, const Vector* u) 
   const double w_att = terminal_ ? W.attitude_terminal : W.attitude;
   const double w_vel = terminal_ ? W.velocity_terminal : W.velocity;
   const double w_acc = terminal_ ? 0.0 : W.accel;
+  const double w_pos = W.posture + (terminal_ ? s_->posture_terminal : s_->posture_goal);
   const Vector3 r_att = phi - s_->phi_goal;
-  double c = w_att * r_att.squaredNorm() + w_vel * w.squaredNorm() + W.posture * (theta - B.theta_d).squaredNorm();
+  double c = w_att * r_att.squaredNorm() + w_vel * w.squaredNorm() + w_pos * (theta - B.theta_d).squaredNorm();
   if (u != nullptr) c += w_acc * u->squaredNorm();
   for (Eigen::Index i = 0; i < m; ++i) {
     const double rl = outside(theta[i], B.q_lower[i], B.q_upper[i]);
@@ -280,6 +281,7 @@ void ReorientAction::cost_derivatives(const std::shared_ptr<Data>& data, const E
   const auto theta = x.segment(3, m), w = x.tail(m);
   const double w_att = terminal_ ? W.attitude_terminal : W.attitude;
   const double w_vel = terminal_ ? W.velocity_terminal : W.velocity;
+  const double w_pos = W.posture + (terminal_ ? s_->posture_terminal : s_->posture_goal);
   data->Lx.setZero();
   data->Lxx.setZero();
   data->Lxu.setZero();
@@ -287,10 +289,10 @@ void ReorientAction::cost_derivatives(const std::shared_ptr<Data>& data, const E
   data->Lxx.topLeftCorner<3, 3>().diagonal().setConstant(sc * w_att);
   auto Lt = data->Lx.segment(3, m);
   auto Lw = data->Lx.tail(m);
-  Lt = sc * W.posture * (theta - B.theta_d);
+  Lt = sc * w_pos * (theta - B.theta_d);
   Lw = sc * w_vel * w;
   for (Eigen::Index i = 0; i < m; ++i) {
-    double htt = sc * W.posture, hww = sc * w_vel;
+    double htt = sc * w_pos, hww = sc * w_vel;
     const double rl = outside(theta[i], B.q_lower[i], B.q_upper[i]);
     const double rs = outside(w[i], -B.v_limit[i], B.v_limit[i]);
     if (theta[i] < B.q_lower[i] || theta[i] > B.q_upper[i]) {

@@ -9,7 +9,9 @@
 // Cost (running: times h; Gauss-Newton Hessians): 1/2 sum weight r^2 over the attitude error in the chart, phi -
 // phi_goal (R_ref halfway along the turn: smooth along all of it, a 180 deg turn too), the
 // accelerations, velocities, posture (to theta_d), and penalties zero inside the limits: joint ranges, v_limit and
-// every capsule pair closer than d_min.
+// every capsule pair closer than d_min. The posture weights are raised by `posture_goal` (running knots) and
+// `posture_terminal` for a goal that asks for the posture too (an image target's attitude holds only at q_d:
+// image_goal.py).
 #pragma once
 
 #include <memory>
@@ -88,6 +90,7 @@ struct Shared {
   Bounds bounds;
   Weights weights;
   Vector3 phi_goal = Vector3::Zero();
+  double posture_goal = 0.0, posture_terminal = 0.0;
 };
 
 // ReorientAction (model.py): a running knot of length h, or the terminal one (no motion, its own weights, unscaled).

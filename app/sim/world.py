@@ -27,6 +27,16 @@ def desired_features_from_rotation(
     return project_points(turned, corners, camera).s
 
 
+def desired_features_from_body_turn(oMc: pin.SE3, com: np.ndarray, corners: np.ndarray, angle: float,
+                                    camera: CameraConfig) -> np.ndarray:
+    """The board as seen once the whole robot, rigid, turns by `angle` about the line from its centre of mass `com`
+    to the board's centre: a camera pose momentum conservation allows (the CoM stays), which only loops reach."""
+    axis = corners.mean(axis=0) - com
+    R = pin.exp3(angle * axis / np.linalg.norm(axis))
+    turned = pin.SE3(R @ oMc.rotation, com + R @ (oMc.translation - com))
+    return project_points(turned, corners, camera).s
+
+
 class BoardWorld:
     """The world of a session: the board, fixed where the head camera sees it at `q0`, and what the camera
     measures of it at any `q`."""
@@ -37,6 +47,7 @@ class BoardWorld:
         pin.framesForwardKinematics(robot.model, self._data, q0)
         self.oMc0 = self._data.oMf[robot.camera_frame_id].copy()
         self.R0 = self._data.oMi[1].rotation.copy()
+        self.com0 = pin.centerOfMass(robot.model, self._data, q0).copy()
         self.corners = board_corners(self.oMc0, distance_m, size_m)
 
     def camera_pose(self, q: np.ndarray) -> pin.SE3:

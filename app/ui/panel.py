@@ -198,8 +198,8 @@ class ClientPanel:
             self.planner = gui.add_dropdown("Planner", tuple(PLANNER_LABELS.values()),
                                             initial_value=PLANNER_LABELS["strokes"],
                                             hint="how large turns are planned: cyclic limb strokes, a plan of the "
-                                                 "limbs over a 4 s horizon (MPC), or the one-shot task alone (at "
-                                                 "rest)")
+                                                 "limbs over a 4 s horizon (MPC; also image targets that need a "
+                                                 "turn of the body), or the one-shot task alone (at rest)")
             self.planner.on_update(_by_user(lambda e: send(
                 cmd.SetPlanner(_inverse(PLANNER_LABELS)[self.planner.value]), client)))
             self.show_plan = gui.add_checkbox("Show plan", True, hint="the MPC planner's predicted base frames, "
