@@ -14,6 +14,11 @@ Plan sources: `InProcessPlans` solves at the request, in the control step (headl
 deterministic); a planner process beside a live loop (`app.planner.process`) is asked once a step (`poll`), and
 its plans come back later, computed from an older state (a plan is a function of absolute time); a recording's
 answers are given back by `app.planner.recorded`.
+
+In visual servoing a new image target is first turned into the base attitude whose camera sees it best
+(`image_goal.py`, in the step: a fraction of a millisecond compiled). A turn larger than `image_turn_angle` to an
+attitude that leaves at most `image_residual` is planned as above, ending with the joints at `q_d`, and the image
+task finishes once both are reached; any other image target is the image task's alone, as with the strokes.
 """
 
 from __future__ import annotations

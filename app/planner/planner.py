@@ -286,7 +286,8 @@ class Planner:
         regularization to start from (a solve continued from a plan starts from the one it ended with, in
         `extras["reg"]`: its first iterations are not spent raising it again). `guard`: no iterate that brings a
         pair under the plan bound (`d_unsafe`), from a guess that keeps it (`_solve`): the previous plan's, else
-        the braking guess, else (the robot itself that close) unguarded. Live, each plan sent is then safe."""
+        the braking guess, else (the robot itself that close) unguarded: a goal's first plan sent live is then
+        safe. `posture`: the goal holds at `q_d` only (an image target's attitude): the plan ends there too."""
         s, P, m = self.settings, self.planned, len(self.planned)
         R = pin.Quaternion(q[3:7]).normalized().matrix()
         new_goal = self._set_goal(R, np.asarray(goal_R, dtype=float), anchor, posture)
