@@ -248,12 +248,18 @@ class TestLiveApp:
         assert kinds == [cmd.SetOrientationTarget, cmd.Start], received
         target = next(c for c in received if isinstance(c, cmd.SetOrientationTarget))
         assert round(np.degrees(target.rpy[2]), 9) == -20.0, received
+        page.get_by_role("button", name="Stop").click()  # what this test started ends with it
+        wait_status(page, "Run state", lambda v: v == "stopped")
 
     def test_escape_stops_from_a_field_and_from_the_scene(self, app, page):
         """Issue 19, 9: Escape presses Stop wherever the page has focus, without moving the 3D view."""
         take_control(app, page)
         client = client_of(app)[1]
         camera = np.array(client.camera.position)
+        # from rest: a turn left running by an earlier test ended, on a loaded machine, before the look for motion
+        # below (the robot at rest at its goal, the look timed out)
+        page.get_by_role("button", name="Stop").click()
+        wait_status(page, "Run state", lambda v: v == "stopped")
         t_typed = time.time()
         type_in(page, "Target yaw (deg)", "20")
         try:
