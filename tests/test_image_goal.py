@@ -48,7 +48,7 @@ def test_the_attitude_an_image_asks_for_is_the_body_turn_that_made_it():
     assert np.abs(project_points(oMc, rig.world.corners, rig.robot.camera).s - s_d).max() < 1e-6
 
 
-@pytest.mark.parametrize("near", [False, True], ids=["in_front", "behind_the_camera"])
+@pytest.mark.parametrize("near", [False, True], ids=["in_front", "nearer_than_min_depth"])
 def test_the_fit_jacobian_matches_finite_differences(near):
     rng = np.random.default_rng(3)
     R = pin.exp3(rng.standard_normal(3))
@@ -102,7 +102,8 @@ def test_an_image_no_turn_reaches_is_the_image_tasks_alone():
 
 
 def test_live_an_image_target_is_planned_beside_the_loop():
-    s_d = scenario_goals(_rig(TURN).scenario, _rig(TURN).world)[0][1].value
+    rig = _rig(TURN)
+    s_d = scenario_goals(rig.scenario, rig.world)[0][1].value
     with LoopProcess(LoopSpec(scenario=TURN)) as loop:
         loop.wait_for(lambda s: s.plan is not None and not s.plan.reason, timeout=120)  # the planner is up
         loop.request(cmd.SetFeatureTarget(s_d))
