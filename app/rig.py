@@ -201,9 +201,7 @@ class Rig:
         self.R_cmd = self.base_rotation().copy()
         if self.servoing:
             self.s_cmd = self.features.s.copy()
-            self._shaping = True
-            if self._plans_ahead:
-                self.set_goal(self.s_goal)
+            self.set_goal(self.s_goal, shaped=True)
         else:
             self.set_goal(self.R_goal, shaped=True)
 

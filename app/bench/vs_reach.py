@@ -33,7 +33,7 @@ def best_feature_error(scenario_path: str, starts: int = 6, seed: int = 0) -> di
     model, data = robot.model, robot.model.createData()
     q0 = rig.q.copy()
     s_d = resolve_target(scenario, rig.world, scenario.target, "target")
-    com0 = pin.centerOfMass(model, data, q0).copy()
+    com0 = rig.world.com0
     R0 = pin.Quaternion(q0[3:7]).normalized().matrix()
     lo, hi = robot.limits.q_lower, robot.limits.q_upper
 

@@ -26,6 +26,7 @@ status, and the loop goes on with the strokes; it is never restarted behind the 
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing as mp
 import os
 import queue
@@ -218,9 +219,7 @@ class PlannerProcess(PlanSource):
         if urgent:
             self._oldest = self._seq
         warm = req.warm.extras.get("id") if req.warm is not None else None
-        self._requests.put(("request", self._seq, PlanRequest(req.t, req.q, req.v, req.goal, None, req.anchor,
-                                                                       req.posture),
-                            warm))
+        self._requests.put(("request", self._seq, dataclasses.replace(req, warm=None), warm))
         self._outstanding = self._seq
 
     def take(self) -> Plan | None:
