@@ -30,6 +30,14 @@ from app.record.mcap_file import (
 from app.verify import verify
 
 
+def test_a_recording_names_the_projects_robot_by_its_path_in_the_project(recorded, tmp_path):
+    """No machine's path in a file that is shared (or committed as test data); a robot of the user's own keeps its."""
+    from app.record.metadata import _portable
+
+    assert read_recording(recorded).metadata["robot_config_dir"] == "robot_models/g1"
+    assert _portable(tmp_path) == str(tmp_path)
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     d = tmp_path_factory.mktemp("rec")

@@ -45,6 +45,15 @@ def robot_files(directory: Path) -> dict[str, str]:
             if (directory / name).is_file()}
 
 
+def _portable(directory: Path) -> str:
+    """The directory relative to the project when it is one of its own (`robot_models/g1`): a recording names no
+    machine's path for the project's robots; a robot of the user's own keeps its absolute path."""
+    try:
+        return directory.resolve().relative_to(ROOT).as_posix()
+    except ValueError:
+        return str(directory)
+
+
 def session_metadata(kind: str, robot_config, scenario_data: dict, settings, **extra) -> dict:
     """`kind` is "scenario" (a headless run) or "session" (the server loop)."""
     return {
@@ -52,7 +61,7 @@ def session_metadata(kind: str, robot_config, scenario_data: dict, settings, **e
         "format": 2,  # 2: a step is split over the step channels (1: all of it on /robot/state)
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "robot": robot_config.name,
-        "robot_config_dir": str(robot_config.directory),
+        "robot_config_dir": _portable(Path(robot_config.directory)),
         "robot_files": robot_files(Path(robot_config.directory)),
         "scenario_data": scenario_data,
         "settings": {k: v for k, v in dataclasses.asdict(settings).items()},
